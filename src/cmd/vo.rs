@@ -1,0 +1,1 @@
+//! `vobench vo`.

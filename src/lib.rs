@@ -1,0 +1,5 @@
+//! vobench — the test engineer of the bench: it flies scenes, compares what the drone believed
+//! with what really happened, and reports. It alone sees both ground truth and estimates, so
+//! every metric lives here.
+
+pub mod cmd;
