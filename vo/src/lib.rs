@@ -1,1 +1,14 @@
-//! Placeholder
+//! Monocular visual odometry for an indoor drone: camera frames (plus an optional downward
+//! rangefinder and IMU samples) in; body pose, velocity, covariance and a quality figure out.
+//!
+//! This crate depends on no other crate of the bench and never sees ground truth, so it could
+//! run on a real drone's companion computer.
+
+pub mod error;
+pub mod fast;
+pub mod image;
+pub mod klt;
+pub mod pyramid;
+
+pub use error::VoError;
+pub use image::{GrayImage, ImageView};
