@@ -9,4 +9,7 @@
 pub mod frames;
 pub mod physics;
 pub mod render;
+pub mod sensors;
+pub mod sitl_json;
+pub mod standin;
 pub mod world;

@@ -4,8 +4,11 @@
 //! This crate depends on no other crate of the bench and never sees ground truth, so it could
 //! run on a real drone's companion computer.
 
+pub mod align;
+pub mod camera;
 pub mod error;
 pub mod fast;
+pub mod five_point;
 pub mod image;
 pub mod klt;
 pub mod pyramid;
