@@ -7,6 +7,9 @@
 //! quotient-ring basis {x², xy, xz, y², yz, z², x, y, z, 1}, on which multiplication by x is a
 //! 10×10 action matrix whose real eigenvectors are the (up to ten) solutions.
 
+// Matrix-index loops mirror the algebra.
+#![allow(clippy::needless_range_loop)]
+
 use nalgebra::{Complex, Matrix3, SMatrix, SVector, Vector3};
 
 /// Exponents (x, y, z) of the 20 monomials: ten cubics first (eliminated), then the basis.
@@ -151,8 +154,8 @@ pub fn five_point(x1: &[Vector3<f64>; 5], x2: &[Vector3<f64>; 5], out: &mut Vec<
     let eet: [[Poly; 3]; 3] = std::array::from_fn(|r| {
         std::array::from_fn(|c| {
             let mut s = [0.0; 20];
-            for k in 0..3 {
-                s = add(&s, &mul(&e[r][k], &e[c][k]));
+            for (a, b) in e[r].iter().zip(&e[c]) {
+                s = add(&s, &mul(a, b));
             }
             s
         })
