@@ -11,7 +11,10 @@ pub mod fast;
 pub mod five_point;
 pub mod image;
 pub mod klt;
+pub mod pnp;
 pub mod pyramid;
+pub mod ransac;
+pub mod triangulate;
 
 pub use error::VoError;
 pub use image::{GrayImage, ImageView};
