@@ -138,14 +138,14 @@ pub fn load_str(text: &str, path: &Path) -> Result<Scenario, SceneErrors> {
                 .map(|s| key_at(doc.get_ref(), s.clone()))
                 .unwrap_or_default();
             // Inside a tagged table serde sees the table, not the key: name the key itself.
-            if let Some(field) = unknown_field(e.message()) {
-                if key.0.last() != Some(&Seg::Key(field.to_owned())) {
-                    let deeper = key.clone().key(field);
-                    let s = span_of(doc.get_ref(), &deeper.0);
-                    if s != (0..0) {
-                        span = Some(s);
-                        key = deeper;
-                    }
+            if let Some(field) = unknown_field(e.message())
+                && key.0.last() != Some(&Seg::Key(field.to_owned()))
+            {
+                let deeper = key.clone().key(field);
+                let s = span_of(doc.get_ref(), &deeper.0);
+                if s != (0..0) {
+                    span = Some(s);
+                    key = deeper;
                 }
             }
             return Err(SceneErrors(vec![err(
@@ -255,7 +255,7 @@ fn span_of(table: &DeTable, path: &[Seg]) -> Range<usize> {
                         v,
                     )
                 }),
-            (Seg::Index(i), _, Some(DeValue::Array(a))) => a.iter().nth(*i).map(|v| (v.span(), v)),
+            (Seg::Index(i), _, Some(DeValue::Array(a))) => a.get(*i).map(|v| (v.span(), v)),
             _ => None,
         };
         let Some((span, v)) = next else { break };

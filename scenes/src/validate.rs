@@ -450,7 +450,6 @@ fn mission(c: &mut Checker, spaces_ok: bool) {
         return;
     }
     let mut last_at = 0.0;
-    let mut ceiling_here: Option<f32> = None;
     for (i, step) in s.mission.iter().enumerate() {
         let p = || root().key("mission").index(i);
         if let Some(at) = step.at() {
@@ -471,16 +470,15 @@ fn mission(c: &mut Checker, spaces_ok: bool) {
         match step {
             MissionStep::Takeoff { altitude, .. } => {
                 c.positive(p().key("altitude"), *altitude as f64);
-                ceiling_here = s.space_at([0.0, 0.0, 0.01]).map(|sp| sp.ceiling);
-                if let Some(ceil) = ceiling_here {
-                    if *altitude > ceil - 0.2 {
-                        c.fail(
+                if let Some(ceil) = s.space_at([0.0, 0.0, 0.01]).map(|sp| sp.ceiling)
+                    && *altitude > ceil - 0.2
+                {
+                    c.fail(
                             p().key("altitude"),
                             format!(
                                 "{altitude} m is within 0.2 m of the {ceil} m ceiling above the take-off point"
                             ),
                         );
-                    }
                 }
                 if i > 0 {
                     continue;
@@ -519,7 +517,6 @@ fn mission(c: &mut Checker, spaces_ok: bool) {
                         }
                     }
                 }
-                let _ = ceiling_here;
             }
             MissionStep::Yaw { rate_deg, .. } => c.positive(p().key("rate_deg"), *rate_deg as f64),
             MissionStep::Land { .. } => {}

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# The test command: install what is missing (ci/setup.sh), then format, lint and every test.
+# `.ci/run` calls exactly this; so does a developer on a fresh machine.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+bash ci/setup.sh
+export VOBENCH_PYTHON="$root/.venv/bin/python"
+# A 0700 runtime dir keeps Mesa's software Vulkan quiet on machines without a session.
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
+chmod 700 "$XDG_RUNTIME_DIR" 2>/dev/null || true
+step() { echo; echo "== $* =="; }
+step "cargo fmt --check"
+cargo fmt --all -- --check
+step "cargo clippy --all-targets -- -D warnings"
+cargo clippy --workspace --all-targets -- -D warnings
+step "cargo test --workspace"
+cargo test --workspace
+step "vobench check scenes/*.toml"
+cargo run -q -- check scenes/*.toml
