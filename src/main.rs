@@ -1,1 +1,46 @@
-fn main() {}
+//! `vobench`: fly indoor scenes with visual odometry in the loop and measure how far the drone
+//! really drifts. See the README for the workflow and DESIGN.md for the contract.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use vobench::cmd;
+
+#[derive(Parser)]
+#[command(
+    name = "vobench",
+    version,
+    about = "Simulation-in-the-loop test bench for indoor drone visual odometry",
+    long_about = "Simulation-in-the-loop test bench for indoor drone visual odometry.\n\n\
+        A headless wgpu renderer draws the camera frames, MuJoCo flies the drone, the VO under \
+        test estimates motion, and the flight controller (ArduPilot SITL or the stand-in) holds \
+        position with it over MAVLink. The bench knows the truth, so it measures the drift.",
+    after_help = "Start with: vobench check scenes/*.toml, then vobench run scenes/office_hover.toml"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Fly a scene with VO in the loop and write metrics, trajectories and a plot.
+    Run(cmd::run::RunArgs),
+    /// Check scene files: prints `ok` per file or every error with file, line and key.
+    Check(cmd::check::CheckArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Run(a) => cmd::run::run(a),
+        Command::Check(a) => cmd::check::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
