@@ -36,8 +36,8 @@ impl Default for KltParams {
             half_window: 5,
             max_iters: 12,
             eps: 0.02,
-            fb_threshold: 0.75,
-            max_residual: 20.0,
+            fb_threshold: 1.0,
+            max_residual: 30.0,
             min_eig: 0.2,
         }
     }
@@ -52,14 +52,9 @@ struct Template {
     ginv: [f32; 4],
 }
 
-#[inline]
-fn fits(img: &GrayImage, x: f32, y: f32, r: usize) -> bool {
-    let r = r as f32 + 1.0;
-    x >= r && y >= r && x < img.width as f32 - r - 1.0 && y < img.height as f32 - r - 1.0
-}
-
 /// Samples the (2r+1)² window centred at (x, y) into `out` with bilinear interpolation.
-/// Caller checks `fits(img, x, y, r)`.
+/// Windows overlapping the border are sampled with clamped coordinates (slow path), so that
+/// coarse pyramid levels can still guide points near the image edge.
 #[inline]
 fn sample(img: &GrayImage, x: f32, y: f32, r: usize, out: &mut [[f32; MAX_SIDE]; MAX_SIDE]) {
     let xf = x.floor();
@@ -69,20 +64,43 @@ fn sample(img: &GrayImage, x: f32, y: f32, r: usize, out: &mut [[f32; MAX_SIDE];
     let w01 = ax * (1.0 - ay);
     let w10 = (1.0 - ax) * ay;
     let w11 = ax * ay;
-    let x0 = xf as usize - r;
-    let y0 = yf as usize - r;
     let side = 2 * r + 1;
     let w = img.width;
+    let (xi, yi) = (xf as isize - r as isize, yf as isize - r as isize);
+    if xi >= 0 && yi >= 0 && (xi as usize + side + 1) <= w && (yi as usize + side + 1) <= img.height
+    {
+        let (x0, y0) = (xi as usize, yi as usize);
+        for (j, row) in out.iter_mut().enumerate().take(side) {
+            let a = &img.data[(y0 + j) * w + x0..(y0 + j) * w + x0 + side + 1];
+            let b = &img.data[(y0 + j + 1) * w + x0..(y0 + j + 1) * w + x0 + side + 1];
+            for i in 0..side {
+                row[i] = w00 * a[i] as f32
+                    + w01 * a[i + 1] as f32
+                    + w10 * b[i] as f32
+                    + w11 * b[i + 1] as f32;
+            }
+        }
+        return;
+    }
+    let cx = |v: isize| v.clamp(0, w as isize - 1) as usize;
+    let cy = |v: isize| v.clamp(0, img.height as isize - 1) as usize;
     for (j, row) in out.iter_mut().enumerate().take(side) {
-        let a = &img.data[(y0 + j) * w + x0..(y0 + j) * w + x0 + side + 1];
-        let b = &img.data[(y0 + j + 1) * w + x0..(y0 + j + 1) * w + x0 + side + 1];
+        let (ya, yb) = (cy(yi + j as isize) * w, cy(yi + j as isize + 1) * w);
         for i in 0..side {
-            row[i] = w00 * a[i] as f32
-                + w01 * a[i + 1] as f32
-                + w10 * b[i] as f32
-                + w11 * b[i + 1] as f32;
+            let (xa, xb) = (cx(xi + i as isize), cx(xi + i as isize + 1));
+            let d = &img.data;
+            row[i] = w00 * d[ya + xa] as f32
+                + w01 * d[ya + xb] as f32
+                + w10 * d[yb + xa] as f32
+                + w11 * d[yb + xb] as f32;
         }
     }
+}
+
+/// Whether (x, y) lies inside the image with a `m`-pixel margin.
+#[inline]
+fn inside(img: &GrayImage, x: f32, y: f32, m: f32) -> bool {
+    x >= m && y >= m && x < img.width as f32 - 1.0 - m && y < img.height as f32 - 1.0 - m
 }
 
 fn make_template(
@@ -147,12 +165,8 @@ pub fn track_one(
         let s = 1.0 / (1u32 << l) as f32;
         let (pi, ci) = (prev.level(l), cur.level(l));
         let (px, py) = (p[0] * s, p[1] * s);
-        // Coarse levels where the window does not fit are skipped; the finer ones still work.
-        if !fits(pi, px, py, h + 1) {
-            if l == 0 {
-                return None;
-            }
-            continue;
+        if !inside(pi, px, py, 0.0) {
+            return None;
         }
         if !make_template(
             pi,
@@ -172,7 +186,7 @@ pub fn track_one(
         let mut ok = true;
         for _ in 0..k.max_iters {
             let (qx, qy) = (px + dl[0], py + dl[1]);
-            if !fits(ci, qx, qy, h) {
+            if !inside(ci, qx, qy, 0.0) {
                 ok = false;
                 break;
             }
@@ -213,7 +227,7 @@ pub fn track_one(
         return None;
     }
     let q = [p[0] + d[0], p[1] + d[1]];
-    if !fits(cur.level(0), q[0], q[1], h) {
+    if !inside(cur.level(0), q[0], q[1], 1.0) {
         return None;
     }
     Some((q, residual))

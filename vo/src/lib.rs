@@ -11,10 +11,16 @@ pub mod fast;
 pub mod five_point;
 pub mod image;
 pub mod klt;
+pub mod pipeline;
 pub mod pnp;
 pub mod pyramid;
 pub mod ransac;
+pub mod scale;
 pub mod triangulate;
 
+pub use camera::CameraIntrinsics;
 pub use error::VoError;
 pub use image::{GrayImage, ImageView};
+pub use pipeline::{
+    FrameInput, ImuSample, ScaleStatus, TrackedPoint, TrackingState, Vo, VoConfig, VoEstimate,
+};

@@ -1,0 +1,915 @@
+//! The VO pipeline: KLT tracks → (initialisation by five-point RANSAC | tracking by P3P-RANSAC
+//! against a small local map) → keyframes with triangulation → scale → per-frame estimate.
+//!
+//! The map is the set of live tracks that carry a triangulated point: a landmark lives as long
+//! as KLT keeps its track, which is what a "small local map" is for a front-facing indoor
+//! camera. When the geometry stops supporting a pose (too few or badly spread inliers, no
+//! texture, darkness) the VO says so — quality 0 and inflated covariance — and re-initialises
+//! from the last pose, counting the reset.
+
+use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::VoError;
+use crate::camera::CameraIntrinsics;
+use crate::fast::{Corner, FastParams, Grid, detect_in_free_cells};
+use crate::image::ImageView;
+use crate::klt::{KltParams, track};
+use crate::pnp::{PoseCw, pnp_ransac};
+use crate::pyramid::Pyramid;
+use crate::ransac::{essential_ransac, rotation_ransac};
+use crate::scale::{ScaleEstimator, scale_sample};
+use crate::triangulate::{parallax, reprojection_error2, triangulate};
+
+/// Everything the VO needs to know up front.
+#[derive(Clone, Debug)]
+pub struct VoConfig {
+    pub camera: CameraIntrinsics,
+    /// Pose of the camera in the body frame (camera: x right, y down, z forward).
+    pub body_from_camera: Isometry3<f64>,
+    /// Direction of the rangefinder beam in the body frame (unit; body z up → (0, 0, −1)).
+    pub rangefinder_dir_body: Vector3<f64>,
+    pub max_features: usize,
+    /// Grid cell side in pixels; one feature per cell.
+    pub cell_size: usize,
+    pub pyramid_levels: usize,
+    pub fast: FastParams,
+    pub klt: KltParams,
+    /// Sampson threshold of the five-point RANSAC, pixels.
+    pub essential_threshold_px: f64,
+    /// Reprojection threshold of PnP and triangulation, pixels.
+    pub reprojection_threshold_px: f64,
+    /// Feature position noise (1σ), pixels: scales the pose covariance.
+    pub pixel_sigma_px: f64,
+    /// Median parallax needed before initialising, degrees.
+    pub init_parallax_deg: f64,
+    /// Least parallax for triangulating a point, degrees.
+    pub triangulation_parallax_deg: f64,
+    /// Rotation-compensated median parallax since the last keyframe that makes a new one.
+    pub keyframe_parallax_deg: f64,
+    /// Fewer PnP inliers than this and the pose is not claimed.
+    pub min_inliers: usize,
+    /// The inliers must cover at least this many cells of a 4×4 grid over the image.
+    pub min_spread_cells: usize,
+    /// 1σ drift growth as a fraction of distance travelled (for the covariance).
+    pub drift_per_distance: f64,
+    pub seed: u64,
+}
+
+impl VoConfig {
+    /// Defaults tuned for 640×480-class indoor cameras; only the intrinsics are required.
+    pub fn new(camera: CameraIntrinsics) -> Self {
+        Self {
+            camera,
+            body_from_camera: Isometry3::identity(),
+            rangefinder_dir_body: Vector3::new(0.0, 0.0, -1.0),
+            max_features: 200,
+            cell_size: 32,
+            pyramid_levels: 4,
+            fast: FastParams::default(),
+            klt: KltParams::default(),
+            essential_threshold_px: 1.0,
+            reprojection_threshold_px: 2.0,
+            pixel_sigma_px: 0.7,
+            init_parallax_deg: 1.0,
+            triangulation_parallax_deg: 0.5,
+            keyframe_parallax_deg: 2.0,
+            min_inliers: 20,
+            min_spread_cells: 4,
+            drift_per_distance: 0.02,
+            seed: 0,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), VoError> {
+        self.camera.validate()?;
+        let bad = |what: &str| Err(VoError::Config(what.to_string()));
+        if self.max_features < 20 {
+            return bad("max_features must be at least 20");
+        }
+        if self.cell_size < 8 {
+            return bad("cell_size must be at least 8 px");
+        }
+        if !(1..=8).contains(&self.pyramid_levels) {
+            return bad("pyramid_levels must be 1..=8");
+        }
+        if self.klt.half_window == 0 || self.klt.half_window > crate::klt::MAX_HALF {
+            return bad("klt.half_window must be 1..=10");
+        }
+        let pos = [
+            self.essential_threshold_px,
+            self.reprojection_threshold_px,
+            self.pixel_sigma_px,
+            self.init_parallax_deg,
+            self.triangulation_parallax_deg,
+            self.keyframe_parallax_deg,
+        ];
+        if pos.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return bad("thresholds, sigma and parallax angles must be finite and > 0");
+        }
+        if self.min_inliers < 6 {
+            return bad("min_inliers must be at least 6");
+        }
+        if !(self.rangefinder_dir_body.norm() - 1.0).abs().lt(&1e-3) {
+            return bad("rangefinder_dir_body must be a unit vector");
+        }
+        Ok(())
+    }
+}
+
+/// A gyro/accelerometer sample in the body frame. The gyro predicts feature motion between
+/// frames; the accelerometer is carried for an IMU scale estimator that is not implemented yet.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImuSample {
+    pub t_us: u64,
+    /// rad/s.
+    pub gyro: [f64; 3],
+    /// m/s², specific force.
+    pub accel: [f64; 3],
+}
+
+/// One camera frame and the other sensors since the previous frame.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameInput<'a> {
+    /// Capture time, microseconds.
+    pub t_us: u64,
+    pub image: ImageView<'a>,
+    /// Downward rangefinder reading at capture time, metres.
+    pub range_m: Option<f32>,
+    /// IMU samples since the previous frame, in time order.
+    pub imu: &'a [ImuSample],
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrackingState {
+    /// Waiting for enough parallax to build the first map (or a new one after a loss).
+    Initializing,
+    /// Pose from the map.
+    Tracking,
+    /// The camera only rotates (or no map yet): rotation from the image, position held.
+    RotationOnly,
+    /// The image does not support any estimate (no texture, dark, frozen).
+    Lost,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ScaleStatus {
+    /// Positions are in arbitrary map units.
+    Unknown,
+    /// Positions are in metres; `relative_spread` is the robust relative spread of the samples.
+    Metric {
+        metres_per_unit: f64,
+        relative_spread: f64,
+    },
+}
+
+/// A tracked feature, for visualisation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackedPoint {
+    pub px: [f32; 2],
+    pub id: u64,
+    pub age: u32,
+    /// Used by the pose (PnP inlier).
+    pub inlier: bool,
+    /// Has a triangulated map point.
+    pub has_depth: bool,
+}
+
+/// The per-frame output.
+#[derive(Clone, Debug)]
+pub struct VoEstimate {
+    pub t_us: u64,
+    /// Body pose in the VO world frame (world = body at the first frame).
+    pub pose: Isometry3<f64>,
+    /// Body velocity in the VO world frame (units/s; m/s when the scale is metric).
+    pub velocity: Vector3<f64>,
+    /// Covariance of (position x y z, rotation x y z as small world-frame angles).
+    pub pose_covariance: Matrix6<f64>,
+    pub velocity_covariance: Matrix3<f64>,
+    /// 0 = do not use; 100 = many well-spread inliers.
+    pub quality: u8,
+    /// Increments at every re-initialisation after a loss.
+    pub reset_counter: u32,
+    pub state: TrackingState,
+    pub scale: ScaleStatus,
+    pub num_tracks: usize,
+    pub num_landmarks: usize,
+    pub num_inliers: usize,
+    pub keyframe: bool,
+    pub points: Vec<TrackedPoint>,
+}
+
+#[derive(Clone, Debug)]
+struct Track {
+    id: u64,
+    px: [f32; 2],
+    flow: [f32; 2],
+    /// Undistorted normalised point (z = 1) now.
+    x: Vector3<f64>,
+    age: u32,
+    /// Pose and normalised point when first seen with a known pose: the first triangulation view.
+    anchor: Option<(PoseCw, Vector3<f64>)>,
+    /// Normalised point at the last keyframe (parallax test).
+    kf_x: Option<Vector3<f64>>,
+    /// Normalised point at the initialisation reference frame.
+    init_x: Option<Vector3<f64>>,
+    landmark: Option<Vector3<f64>>,
+    inlier: bool,
+}
+
+const LOST_POS_VAR: f64 = 1.0e4;
+const LOST_ROT_VAR: f64 = 1.0;
+
+/// The visual odometry. Feed frames in capture order with [`Vo::process`].
+pub struct Vo {
+    cfg: VoConfig,
+    rng: ChaCha8Rng,
+    prev: Pyramid,
+    cur: Pyramid,
+    has_prev: bool,
+    grid: Grid,
+    tracks: Vec<Track>,
+    next_id: u64,
+    // Scratch buffers, reused every frame.
+    pts: Vec<[f32; 2]>,
+    guesses: Vec<[f32; 2]>,
+    tracked: Vec<Option<[f32; 2]>>,
+    corners: Vec<Corner>,
+    state: TrackingState,
+    initialised_once: bool,
+    reset_counter: u32,
+    /// World → camera of the current frame (map units).
+    pose: PoseCw,
+    kf_pose: PoseCw,
+    init_ref_pose: PoseCw,
+    last_t: Option<u64>,
+    median_depth: f64,
+    frozen_frames: u32,
+    scale: ScaleEstimator,
+    scale_scratch: Vec<Vector3<f64>>,
+    out_pos: Vector3<f64>,
+    prev_internal_body: Vector3<f64>,
+    prev_out_pos: Vector3<f64>,
+    path_since_init: f64,
+    rot_var: f64,
+    lm_at_kf: usize,
+}
+
+impl Vo {
+    pub fn new(cfg: VoConfig) -> Result<Self, VoError> {
+        cfg.validate()?;
+        let grid = Grid::new(cfg.camera.width, cfg.camera.height, cfg.cell_size);
+        let pose = camera_pose_from_body(&Isometry3::identity(), &cfg.body_from_camera);
+        Ok(Self {
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            prev: Pyramid::new(cfg.pyramid_levels),
+            cur: Pyramid::new(cfg.pyramid_levels),
+            has_prev: false,
+            grid,
+            tracks: Vec::with_capacity(cfg.max_features * 2),
+            next_id: 0,
+            pts: Vec::with_capacity(cfg.max_features * 2),
+            guesses: Vec::with_capacity(cfg.max_features * 2),
+            tracked: Vec::with_capacity(cfg.max_features * 2),
+            corners: Vec::with_capacity(cfg.max_features * 2),
+            state: TrackingState::Initializing,
+            initialised_once: false,
+            reset_counter: 0,
+            pose,
+            kf_pose: pose,
+            init_ref_pose: pose,
+            last_t: None,
+            median_depth: 1.0,
+            frozen_frames: 0,
+            scale: ScaleEstimator::new(31),
+            scale_scratch: Vec::new(),
+            out_pos: Vector3::zeros(),
+            prev_internal_body: Vector3::zeros(),
+            prev_out_pos: Vector3::zeros(),
+            path_since_init: 0.0,
+            rot_var: 0.0,
+            lm_at_kf: 0,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &VoConfig {
+        &self.cfg
+    }
+
+    /// Processes one frame and returns the estimate at its capture time.
+    pub fn process(&mut self, f: &FrameInput) -> Result<VoEstimate, VoError> {
+        let (w, h) = (self.cfg.camera.width, self.cfg.camera.height);
+        if f.image.width != w || f.image.height != h {
+            return Err(VoError::FrameSizeChanged {
+                got_w: f.image.width,
+                got_h: f.image.height,
+                want_w: w,
+                want_h: h,
+            });
+        }
+        ImageView::new(f.image.data, f.image.width, f.image.height, f.image.stride)?;
+        if let Some(prev) = self.last_t
+            && f.t_us <= prev
+        {
+            return Err(VoError::TimeNotIncreasing {
+                t_us: f.t_us,
+                prev_us: prev,
+            });
+        }
+        let dt = self.last_t.map(|p| (f.t_us - p) as f64 * 1e-6);
+        self.last_t = Some(f.t_us);
+
+        self.cur.build(&f.image);
+        if self.has_prev {
+            self.frozen_frames = if frame_identical(&self.prev, &self.cur) {
+                self.frozen_frames + 1
+            } else {
+                0
+            };
+            let r_pred = self.gyro_rotation(f.imu);
+            self.track_features(r_pred.as_ref());
+        }
+
+        let mut info: Option<Matrix6<f64>> = None;
+        let mut keyframe = false;
+        match self.state {
+            TrackingState::Tracking => match self.track_pose() {
+                Some(h) => {
+                    info = Some(h);
+                    keyframe = self.maybe_keyframe();
+                    if let Some(r) = f.range_m {
+                        self.scale_from_range(r as f64);
+                    }
+                }
+                None => self.lose(),
+            },
+            _ => {
+                if self.try_initialise() {
+                    keyframe = true;
+                    self.state = TrackingState::Tracking;
+                    info = self.track_pose();
+                    if info.is_none() {
+                        self.lose();
+                    }
+                }
+            }
+        }
+        if self.frozen_frames >= 2 && self.state == TrackingState::Tracking {
+            // Identical frames while the map is fine: the camera (or its driver) froze. Keep
+            // the map but stop claiming a pose until the picture moves again.
+            info = None;
+        }
+        std::mem::swap(&mut self.prev, &mut self.cur);
+        self.has_prev = true;
+        Ok(self.make_estimate(f.t_us, dt, info, keyframe))
+    }
+
+    /// Camera rotation prev → cur predicted by integrating the gyro (body frame).
+    fn gyro_rotation(&self, imu: &[ImuSample]) -> Option<Rotation3<f64>> {
+        if imu.len() < 2 {
+            return None;
+        }
+        let mut r_b = Rotation3::identity(); // body_prev ← body_cur
+        for w in imu.windows(2) {
+            let dt = w[1].t_us.saturating_sub(w[0].t_us) as f64 * 1e-6;
+            let g = Vector3::from(w[0].gyro) * dt;
+            r_b *= Rotation3::new(g);
+        }
+        let r_bc = self.cfg.body_from_camera.rotation.to_rotation_matrix();
+        // cam_cur ← cam_prev = R_cb · (body_prev ← body_cur)ᵀ · R_bc.
+        Some(r_bc.inverse() * r_b.inverse() * r_bc)
+    }
+
+    fn track_features(&mut self, r_pred: Option<&Rotation3<f64>>) {
+        self.pts.clear();
+        self.guesses.clear();
+        let cam = self.cfg.camera;
+        for t in &self.tracks {
+            self.pts.push(t.px);
+            let g = match r_pred {
+                Some(r) => {
+                    let b = r * t.x;
+                    cam.project(&b)
+                        .map(|p| [p.x as f32, p.y as f32])
+                        .unwrap_or(t.px)
+                }
+                None => [t.px[0] + t.flow[0], t.px[1] + t.flow[1]],
+            };
+            self.guesses.push(g);
+        }
+        track(
+            &self.prev,
+            &self.cur,
+            &self.pts,
+            &self.guesses,
+            &self.cfg.klt,
+            &mut self.tracked,
+        );
+        let mut i = 0;
+        let tracked = &self.tracked;
+        self.tracks.retain(|_| {
+            let keep = tracked[i].is_some();
+            i += 1;
+            keep
+        });
+        for (k, r) in self.tracked.iter().flatten().enumerate() {
+            let t = &mut self.tracks[k];
+            t.flow = [r[0] - t.px[0], r[1] - t.px[1]];
+            t.px = *r;
+            let n = cam.unproject(r[0] as f64, r[1] as f64);
+            t.x = Vector3::new(n.x, n.y, 1.0);
+            t.age += 1;
+        }
+    }
+
+    /// Fills free grid cells with new corners, anchored at the current pose when it is known.
+    fn detect(&mut self, anchored: bool) {
+        if self.tracks.len() >= self.cfg.max_features {
+            return;
+        }
+        self.grid.clear();
+        for t in &self.tracks {
+            self.grid.mark(t.px[0], t.px[1]);
+        }
+        self.corners.clear();
+        let border = self.cfg.fast.border.max(self.cfg.klt.half_window + 3);
+        let fp = FastParams {
+            border,
+            ..self.cfg.fast
+        };
+        detect_in_free_cells(
+            self.cur.level(0),
+            &mut self.grid,
+            &fp,
+            self.cfg.max_features - self.tracks.len(),
+            &mut self.corners,
+        );
+        let cam = self.cfg.camera;
+        for c in &self.corners {
+            let n = cam.unproject(c.x as f64, c.y as f64);
+            let x = Vector3::new(n.x, n.y, 1.0);
+            self.tracks.push(Track {
+                id: self.next_id,
+                px: [c.x, c.y],
+                flow: [0.0, 0.0],
+                x,
+                age: 0,
+                anchor: anchored.then_some((self.pose, x)),
+                kf_x: Some(x),
+                init_x: None,
+                landmark: None,
+                inlier: false,
+            });
+            self.next_id += 1;
+        }
+    }
+
+    fn deg(&self, d: f64) -> f64 {
+        d.to_radians()
+    }
+
+    fn reset_init_reference(&mut self) {
+        self.detect(false);
+        for t in &mut self.tracks {
+            t.init_x = Some(t.x);
+            t.landmark = None;
+            t.anchor = None;
+        }
+        self.init_ref_pose = self.pose;
+    }
+
+    /// Initialisation / re-initialisation by five-point RANSAC against a reference frame.
+    fn try_initialise(&mut self) -> bool {
+        let n_ref = self.tracks.iter().filter(|t| t.init_x.is_some()).count();
+        if n_ref < 2 * self.cfg.min_inliers {
+            self.reset_init_reference();
+            self.state = if self.initialised_once {
+                TrackingState::Lost
+            } else {
+                TrackingState::Initializing
+            };
+            return false;
+        }
+        let (mut x1, mut x2, mut idx) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, t) in self.tracks.iter().enumerate() {
+            if let Some(r) = t.init_x {
+                x1.push(r);
+                x2.push(t.x);
+                idx.push(i);
+            }
+        }
+        let mut angles: Vec<f64> = x1
+            .iter()
+            .zip(&x2)
+            .map(|(a, b)| a.normalize().dot(&b.normalize()).clamp(-1.0, 1.0).acos())
+            .collect();
+        let raw_parallax = median(&mut angles);
+        let f1: Vec<Vector3<f64>> = x1.iter().map(|v| v.normalize()).collect();
+        let f2: Vec<Vector3<f64>> = x2.iter().map(|v| v.normalize()).collect();
+        let ang_th = self.cfg.essential_threshold_px / self.cfg.camera.focal();
+        let rot = rotation_ransac(&f1, &f2, 2.0 * ang_th, 0.999, 200, &mut self.rng);
+        if raw_parallax < self.deg(self.cfg.init_parallax_deg) {
+            self.rotate_only(rot.as_ref().map(|r| r.0));
+            return false;
+        }
+        let Some(rp) = essential_ransac(&x1, &x2, ang_th, 0.999, 300, &mut self.rng) else {
+            self.rotate_only(rot.as_ref().map(|r| r.0));
+            return false;
+        };
+        // Parallax left after removing the rotation: pure rotation has none.
+        let r = rp.rotation;
+        let mut comp: Vec<f64> = (0..x1.len())
+            .filter(|&i| rp.inliers[i])
+            .map(|i| (r * f1[i]).dot(&f2[i]).clamp(-1.0, 1.0).acos())
+            .collect();
+        let comp_parallax = median(&mut comp);
+        if rp.num_inliers * 2 < 3 * self.cfg.min_inliers
+            || comp_parallax < self.deg(self.cfg.init_parallax_deg)
+        {
+            self.rotate_only(rot.as_ref().map(|r| r.0));
+            return false;
+        }
+        // Triangulate in the reference camera frame, baseline 1.
+        let t = rp.translation;
+        let th2 = (self.cfg.reprojection_threshold_px / self.cfg.camera.focal()).powi(2);
+        let min_par = self.deg(self.cfg.triangulation_parallax_deg);
+        let c2 = -r.transpose() * t;
+        let mut pts: Vec<(usize, Vector3<f64>)> = Vec::new();
+        for k in 0..x1.len() {
+            if !rp.inliers[k] {
+                continue;
+            }
+            let Some(p) = triangulate(
+                &Matrix3::identity(),
+                &Vector3::zeros(),
+                &r,
+                &t,
+                &x1[k],
+                &x2[k],
+            ) else {
+                continue;
+            };
+            let ok = p.z > 0.0
+                && (r * p + t).z > 0.0
+                && parallax(&Vector3::zeros(), &c2, &p) >= min_par
+                && reprojection_error2(&Matrix3::identity(), &Vector3::zeros(), &p, &x1[k])
+                    .is_some_and(|e| e < th2)
+                && reprojection_error2(&r, &t, &p, &x2[k]).is_some_and(|e| e < th2);
+            if ok {
+                pts.push((idx[k], p));
+            }
+        }
+        if pts.len() * 2 < 3 * self.cfg.min_inliers {
+            self.rotate_only(rot.as_ref().map(|r| r.0));
+            return false;
+        }
+        // Map scale: the first map has median depth 1 unit... unless we have been here before,
+        // in which case keep the previous map's median depth so units stay roughly comparable.
+        let mut depths: Vec<f64> = pts.iter().map(|(_, p)| p.z).collect();
+        let md = median(&mut depths);
+        let s = if self.initialised_once {
+            self.median_depth / md
+        } else {
+            1.0 / md
+        };
+        let reference = self.init_ref_pose;
+        let rw = reference.r.transpose();
+        for t in &mut self.tracks {
+            t.landmark = None;
+            t.anchor = t.init_x.map(|x| (reference, x));
+            t.init_x = None;
+        }
+        for (i, p) in &pts {
+            self.tracks[*i].landmark = Some(rw * (s * p - reference.t));
+        }
+        // Current pose: x_cur = R x_ref + s t, x_ref = R_ref x_w + t_ref.
+        self.pose = PoseCw {
+            r: r * reference.r,
+            t: r * reference.t + s * t,
+        };
+        if self.initialised_once {
+            self.reset_counter += 1;
+        }
+        self.initialised_once = true;
+        self.scale.clear();
+        self.path_since_init = 0.0;
+        self.new_keyframe();
+        true
+    }
+
+    fn rotate_only(&mut self, r: Option<Rotation3<f64>>) {
+        match r {
+            Some(r) => {
+                // f_cur = R f_ref: the camera rotated by R relative to the reference, in place.
+                let c = self.init_ref_pose.center();
+                let rc = r.into_inner() * self.init_ref_pose.r;
+                self.pose = PoseCw { r: rc, t: -rc * c };
+                self.state = TrackingState::RotationOnly;
+            }
+            None => self.state = TrackingState::Lost,
+        }
+    }
+
+    fn lose(&mut self) {
+        self.state = TrackingState::Lost;
+        for t in &mut self.tracks {
+            t.landmark = None;
+            t.anchor = None;
+            t.inlier = false;
+        }
+        self.reset_init_reference();
+    }
+
+    /// PnP against the landmarks; returns the pose information matrix when the pose holds.
+    fn track_pose(&mut self) -> Option<Matrix6<f64>> {
+        let mut pts = Vec::with_capacity(self.tracks.len());
+        let mut xs = Vec::with_capacity(self.tracks.len());
+        let mut idx = Vec::with_capacity(self.tracks.len());
+        for (i, t) in self.tracks.iter().enumerate() {
+            if let Some(p) = t.landmark {
+                pts.push(p);
+                xs.push(t.x);
+                idx.push(i);
+            }
+        }
+        for t in &mut self.tracks {
+            t.inlier = false;
+        }
+        if pts.len() < self.cfg.min_inliers {
+            return None;
+        }
+        let f = self.cfg.camera.focal();
+        let res = pnp_ransac(
+            &pts,
+            &xs,
+            self.cfg.reprojection_threshold_px / f,
+            self.cfg.pixel_sigma_px / f,
+            0.999,
+            200,
+            &mut self.rng,
+        )?;
+        if res.num_inliers < self.cfg.min_inliers {
+            return None;
+        }
+        // Spread: inliers must cover enough of a 4×4 grid, or the pose is poorly constrained.
+        let mut cells = [false; 16];
+        let (w, h) = (self.cfg.camera.width as f32, self.cfg.camera.height as f32);
+        for (k, &i) in idx.iter().enumerate() {
+            let t = &mut self.tracks[i];
+            if res.inliers[k] {
+                t.inlier = true;
+                let cx = ((t.px[0] / w * 4.0) as usize).min(3);
+                let cy = ((t.px[1] / h * 4.0) as usize).min(3);
+                cells[cy * 4 + cx] = true;
+            } else {
+                t.landmark = None; // an outlier: drop its point, it may be re-triangulated
+            }
+        }
+        if cells.iter().filter(|c| **c).count() < self.cfg.min_spread_cells {
+            return None;
+        }
+        self.pose = res.pose;
+        Some(res.information)
+    }
+
+    /// Keyframe policy: enough rotation-compensated parallax since the last keyframe, or the
+    /// map thinning out. At a keyframe: triangulate new points, then detect new features.
+    fn maybe_keyframe(&mut self) -> bool {
+        let r_rel = self.pose.r * self.kf_pose.r.transpose();
+        let mut par: Vec<f64> = self
+            .tracks
+            .iter()
+            .filter_map(|t| {
+                t.kf_x.map(|k| {
+                    (r_rel * k.normalize())
+                        .dot(&t.x.normalize())
+                        .clamp(-1.0, 1.0)
+                        .acos()
+                })
+            })
+            .collect();
+        let p = if par.is_empty() {
+            0.0
+        } else {
+            median(&mut par)
+        };
+        let n_lm = self.tracks.iter().filter(|t| t.landmark.is_some()).count();
+        let thin =
+            n_lm * 3 < self.lm_at_kf * 2 || self.tracks.len() * 10 < self.cfg.max_features * 7;
+        let want = p > self.deg(self.cfg.keyframe_parallax_deg)
+            || (thin && p > 0.5 * self.deg(self.cfg.triangulation_parallax_deg))
+            || n_lm < 2 * self.cfg.min_inliers;
+        if !want {
+            return false;
+        }
+        self.new_keyframe();
+        true
+    }
+
+    fn new_keyframe(&mut self) {
+        let th2 = (self.cfg.reprojection_threshold_px / self.cfg.camera.focal()).powi(2);
+        let min_par = self.deg(self.cfg.triangulation_parallax_deg);
+        let cur = self.pose;
+        let c_cur = cur.center();
+        for t in &mut self.tracks {
+            if t.landmark.is_some() {
+                continue;
+            }
+            let Some((a, xa)) = t.anchor else {
+                t.anchor = Some((cur, t.x));
+                continue;
+            };
+            let Some(p) = triangulate(&a.r, &a.t, &cur.r, &cur.t, &xa, &t.x) else {
+                continue;
+            };
+            let ok = a.apply(&p).z > 0.0
+                && cur.apply(&p).z > 0.0
+                && parallax(&a.center(), &c_cur, &p) >= min_par
+                && reprojection_error2(&a.r, &a.t, &p, &xa).is_some_and(|e| e < th2)
+                && reprojection_error2(&cur.r, &cur.t, &p, &t.x).is_some_and(|e| e < th2);
+            if ok {
+                t.landmark = Some(p);
+            }
+        }
+        let mut depths: Vec<f64> = self
+            .tracks
+            .iter()
+            .filter_map(|t| t.landmark.map(|p| cur.apply(&p).z))
+            .collect();
+        if !depths.is_empty() {
+            self.median_depth = median(&mut depths);
+        }
+        self.detect(true);
+        for t in &mut self.tracks {
+            t.kf_x = Some(t.x);
+        }
+        self.kf_pose = cur;
+        self.lm_at_kf = self.tracks.iter().filter(|t| t.landmark.is_some()).count();
+    }
+
+    fn scale_from_range(&mut self, range: f64) {
+        if !(range.is_finite() && range > 0.05) {
+            return;
+        }
+        let ray = self.cfg.body_from_camera.rotation.inverse() * self.cfg.rangefinder_dir_body;
+        let pts: Vec<Vector3<f64>> = self
+            .tracks
+            .iter()
+            .filter_map(|t| t.landmark.map(|p| self.pose.apply(&p)))
+            .collect();
+        if let Some(s) = scale_sample(
+            range,
+            &ray,
+            &pts,
+            12,
+            &mut self.rng,
+            &mut self.scale_scratch,
+        ) {
+            self.scale.push(s);
+        }
+    }
+
+    fn make_estimate(
+        &mut self,
+        t_us: u64,
+        dt: Option<f64>,
+        info: Option<Matrix6<f64>>,
+        keyframe: bool,
+    ) -> VoEstimate {
+        let t_cb = self.cfg.body_from_camera.inverse();
+        let t_wc = pose_to_isometry(&self.pose);
+        let t_wb = t_wc * t_cb;
+        let p_int = t_wb.translation.vector;
+        let scale = self.scale.estimate(3);
+        let s = scale.map(|(m, _)| m).unwrap_or(1.0);
+        let tracking = info.is_some();
+        let step = p_int - self.prev_internal_body;
+        if tracking {
+            self.out_pos += s * step;
+            self.path_since_init += s * step.norm();
+        }
+        self.prev_internal_body = p_int;
+        let pose = Isometry3::from_parts(Translation3::from(self.out_pos), t_wb.rotation);
+        let velocity = match (dt, tracking) {
+            (Some(dt), true) if dt > 0.0 => (self.out_pos - self.prev_out_pos) / dt,
+            _ => Vector3::zeros(),
+        };
+        self.prev_out_pos = self.out_pos;
+
+        let num_tracks = self.tracks.len();
+        let num_landmarks = self.tracks.iter().filter(|t| t.landmark.is_some()).count();
+        let num_inliers = self.tracks.iter().filter(|t| t.inlier).count();
+        let (pose_covariance, velocity_covariance, quality) =
+            match info.and_then(|h| h.try_inverse()) {
+                Some(cov_cw) => {
+                    let r_wc = t_wc.rotation.to_rotation_matrix().into_inner();
+                    // ξ of world→camera (left) → world position/rotation of the camera.
+                    let mut j = Matrix6::zeros();
+                    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-r_wc));
+                    j.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-r_wc));
+                    // Camera → body: p_b = p_c + R_wc t_cb.
+                    let lever = r_wc * t_cb.translation.vector;
+                    let mut jb = Matrix6::identity();
+                    jb.fixed_view_mut::<3, 3>(0, 3)
+                        .copy_from(&(-lever.cross_matrix()));
+                    let mut c = jb * j * cov_cw * j.transpose() * jb.transpose();
+                    for r in 0..3 {
+                        for k in 0..6 {
+                            c[(r, k)] *= s;
+                            c[(k, r)] *= s;
+                        }
+                    }
+                    let local_pos = c.fixed_view::<3, 3>(0, 0).into_owned();
+                    let drift = self.cfg.drift_per_distance * self.path_since_init;
+                    self.rot_var += 1e-8;
+                    for k in 0..3 {
+                        c[(k, k)] += drift * drift;
+                        c[(k + 3, k + 3)] += self.rot_var;
+                    }
+                    let vcov = match dt {
+                        Some(dt) if dt > 0.0 => local_pos * (2.0 / (dt * dt)),
+                        _ => Matrix3::identity() * LOST_POS_VAR,
+                    };
+                    let q_in = (num_inliers as f64 / 80.0).min(1.0);
+                    let q = (100.0 * q_in).round().clamp(1.0, 100.0) as u8;
+                    (c, vcov, q)
+                }
+                None => {
+                    let mut c = Matrix6::identity() * LOST_POS_VAR;
+                    for k in 3..6 {
+                        c[(k, k)] = LOST_ROT_VAR;
+                    }
+                    (c, Matrix3::identity() * LOST_POS_VAR, 0)
+                }
+            };
+        let state = if self.frozen_frames >= 2 {
+            TrackingState::Lost
+        } else {
+            self.state
+        };
+        VoEstimate {
+            t_us,
+            pose,
+            velocity,
+            pose_covariance,
+            velocity_covariance,
+            quality,
+            reset_counter: self.reset_counter,
+            state,
+            scale: match scale {
+                Some((m, spread)) => ScaleStatus::Metric {
+                    metres_per_unit: m,
+                    relative_spread: spread,
+                },
+                None => ScaleStatus::Unknown,
+            },
+            num_tracks,
+            num_landmarks,
+            num_inliers,
+            keyframe,
+            points: self
+                .tracks
+                .iter()
+                .map(|t| TrackedPoint {
+                    px: t.px,
+                    id: t.id,
+                    age: t.age,
+                    inlier: t.inlier,
+                    has_depth: t.landmark.is_some(),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// Median (reorders `v`); 0 for an empty slice.
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let m = v.len() / 2;
+    *v.select_nth_unstable_by(m, f64::total_cmp).1
+}
+
+/// Whether two frames are the same picture (a frozen camera): compares a coarse level.
+fn frame_identical(a: &Pyramid, b: &Pyramid) -> bool {
+    let l = (a.num_levels() - 1).min(2);
+    let (x, y) = (a.level(l), b.level(l));
+    x.data == y.data
+}
+
+fn pose_to_isometry(p: &PoseCw) -> Isometry3<f64> {
+    let r = UnitQuaternion::from_matrix(&p.r);
+    Isometry3::from_parts(Translation3::from(p.t), r).inverse()
+}
+
+/// World → camera for a body pose and the body → camera extrinsic.
+fn camera_pose_from_body(t_wb: &Isometry3<f64>, t_bc: &Isometry3<f64>) -> PoseCw {
+    let t_cw = (t_wb * t_bc).inverse();
+    PoseCw {
+        r: t_cw.rotation.to_rotation_matrix().into_inner(),
+        t: t_cw.translation.vector,
+    }
+}

@@ -1,0 +1,102 @@
+//! The VO on 51 real KITTI frames (../shared/data/kitti-snippet): monocular, no scale source,
+//! so the trajectory is compared with ground truth after a Sim(3) Umeyama alignment.
+
+use nalgebra::Vector3;
+use vo::align::umeyama;
+use vo::{CameraIntrinsics, FrameInput, ImageView, ScaleStatus, Vo, VoConfig};
+
+fn data_dir() -> std::path::PathBuf {
+    let d = std::path::PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/kitti-snippet"
+    ));
+    assert!(
+        d.join("image_0").is_dir(),
+        "KITTI snippet missing: expected {} (51 KITTI frames + poses.txt, see the shared data README)",
+        d.display()
+    );
+    d
+}
+
+fn gt_positions(dir: &std::path::Path) -> Vec<Vector3<f64>> {
+    std::fs::read_to_string(dir.join("poses.txt"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            Vector3::new(v[3], v[7], v[11])
+        })
+        .collect()
+}
+
+#[test]
+fn kitti_snippet_sim3_ate_is_small() {
+    let dir = data_dir();
+    let mut files: Vec<_> = std::fs::read_dir(dir.join("image_0"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let first = image::open(&files[0]).unwrap().to_luma8();
+    let cam = CameraIntrinsics::pinhole(
+        first.width() as usize,
+        first.height() as usize,
+        718.856,
+        718.856,
+        607.1928,
+        185.2157,
+    );
+    let mut cfg = VoConfig::new(cam);
+    cfg.max_features = 300;
+    cfg.cell_size = 40;
+    let mut vo = Vo::new(cfg).unwrap();
+    let mut est = Vec::new();
+    let mut tracked = 0;
+    for (i, f) in files.iter().enumerate() {
+        let img = image::open(f).unwrap().to_luma8();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let view = ImageView::new(img.as_raw(), w, h, w).unwrap();
+        let e = vo
+            .process(&FrameInput {
+                t_us: i as u64 * 100_000,
+                image: view,
+                range_m: None,
+                imu: &[],
+            })
+            .unwrap();
+        assert_eq!(e.scale, ScaleStatus::Unknown);
+        if e.quality > 0 {
+            tracked += 1;
+        }
+        est.push((e.quality > 0, e.pose.translation.vector));
+    }
+    let gt_all = gt_positions(&dir);
+    assert_eq!(gt_all.len(), est.len());
+    // Frames with a claimed pose (quality > 0) only, as evo associates only the poses a VO writes.
+    let (est, gt): (Vec<_>, Vec<_>) = est
+        .iter()
+        .zip(&gt_all)
+        .filter(|((q, _), _)| *q)
+        .map(|((_, e), g)| (*e, *g))
+        .unzip();
+    let sim = umeyama(&est, &gt, true).unwrap();
+    let ate = (est
+        .iter()
+        .zip(&gt)
+        .map(|(e, g)| (sim.apply(e) - g).norm_squared())
+        .sum::<f64>()
+        / gt.len() as f64)
+        .sqrt();
+    let path: f64 = gt.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    eprintln!(
+        "tracked {tracked}/{} frames over {path:.1} m, Sim(3) ATE {ate:.3} m, scale {:.3}",
+        gt_all.len(),
+        sim.scale
+    );
+    // Measured (seed 0): 38 of 51 frames tracked (the first 13 wait for parallax: the car
+    // turns 2.5°/frame, so rotation-compensated parallax grows only ~0.1°/frame), Sim(3) ATE
+    // 0.203 m over 38.9 m. The bound is 1 % of the path (~2× the measured value).
+    assert!(tracked >= 36, "tracked only {tracked} frames");
+    assert!(ate < 0.01 * path, "Sim(3) ATE {ate} m over {path} m");
+}
