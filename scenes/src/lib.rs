@@ -24,6 +24,26 @@ pub fn schema_json() -> String {
     serde_json::to_string_pretty(&schema).expect("schema serialises")
 }
 
+/// Whether `path` names a scene file: a `.toml` other than a Cargo manifest (the scenes crate's
+/// own `Cargo.toml` sits beside the shipped scenes, so `scenes/*.toml` matches it too).
+pub fn is_scene_file(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e == "toml")
+        && path.file_name().is_some_and(|n| n != "Cargo.toml")
+}
+
+/// The scene files in `dir`, sorted by name.
+pub fn scene_files_in(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for e in std::fs::read_dir(dir)? {
+        let p = e?.path();
+        if p.is_file() && is_scene_file(&p) {
+            files.push(p);
+        }
+    }
+    files.sort();
+    Ok(files)
+}
+
 /// The folder of shipped assets (`scenes/assets/`).
 pub fn assets_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets")

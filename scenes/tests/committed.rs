@@ -3,14 +3,7 @@
 use std::path::Path;
 
 fn scene_files() -> Vec<std::path::PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "toml") && !p.ends_with("Cargo.toml"))
-        .collect();
-    files.sort();
-    files
+    scenes::scene_files_in(Path::new(env!("CARGO_MANIFEST_DIR"))).unwrap()
 }
 
 #[test]

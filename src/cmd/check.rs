@@ -21,6 +21,10 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<ExitCode> {
     }
     let mut failed = 0;
     for f in &args.files {
+        if !scenes::is_scene_file(f) && f.file_name().is_some_and(|n| n == "Cargo.toml") {
+            println!("{}: skipped (a Cargo manifest, not a scene)", f.display());
+            continue;
+        }
         match scenes::load_file(f) {
             Ok(_) => println!("{}: ok", f.display()),
             Err(errors) => {
