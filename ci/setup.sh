@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # Installs what vobench needs on a fresh Debian machine, idempotently (fast when done):
 #  - Debian: Mesa's software Vulkan (lavapipe) + the Vulkan loader, so wgpu finds an adapter
-#    without a GPU; ffmpeg for `vobench vo VIDEO`.
+#    without a GPU; ffmpeg for `vobench vo VIDEO`; fontconfig + DejaVu for text in plots.
 #  - a Python venv in ./.venv with the pinned packages of ci/requirements.txt.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 
-apt_pkgs=(mesa-vulkan-drivers libvulkan1 ffmpeg)
+apt_pkgs=(mesa-vulkan-drivers libvulkan1 ffmpeg libfontconfig1-dev fonts-dejavu-core)
 missing=()
 for p in "${apt_pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
