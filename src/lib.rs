@@ -3,3 +3,5 @@
 //! every metric lives here.
 
 pub mod cmd;
+pub mod metrics;
+pub mod plot;
