@@ -247,7 +247,7 @@ pub struct Vo {
     median_depth: f64,
     frozen_frames: u32,
     scale: ScaleEstimator,
-    scale_scratch: Vec<Vector3<f64>>,
+    scale_scratch: Vec<f64>,
     out_pos: Vector3<f64>,
     prev_internal_body: Vector3<f64>,
     prev_out_pos: Vector3<f64>,
@@ -759,14 +759,7 @@ impl Vo {
             .iter()
             .filter_map(|t| t.landmark.map(|p| self.pose.apply(&p)))
             .collect();
-        if let Some(s) = scale_sample(
-            range,
-            &ray,
-            &pts,
-            12,
-            &mut self.rng,
-            &mut self.scale_scratch,
-        ) {
+        if let Some(s) = scale_sample(range, &ray, &pts, 12, &mut self.scale_scratch) {
             self.scale.push(s);
         }
     }

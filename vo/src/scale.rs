@@ -1,77 +1,8 @@
 //! Metric scale from a downward rangefinder: the range to the floor is compared with the
-//! distance, in map units, from the camera to a floor plane fitted to the triangulated points
-//! below the drone. The running estimate is the median of recent samples, so single bad fits
+//! height, in map units, of the floor made by the triangulated points below the drone. The running estimate is the median of recent samples, so single bad fits
 //! (a table under the drone, a wall mistaken for the floor) do not move it.
 
 use nalgebra::Vector3;
-use rand::Rng;
-use rand_chacha::ChaCha8Rng;
-
-/// A plane n·x = d with |n| = 1.
-#[derive(Clone, Copy, Debug)]
-pub struct Plane {
-    pub normal: Vector3<f64>,
-    pub d: f64,
-}
-
-/// RANSAC plane through `pts`; inlier distance `tol`. Returns the plane refitted on the inliers
-/// (least squares through the centroid) and the inlier count.
-pub fn fit_plane(
-    pts: &[Vector3<f64>],
-    tol: f64,
-    iters: usize,
-    rng: &mut ChaCha8Rng,
-) -> Option<(Plane, usize)> {
-    if pts.len() < 3 {
-        return None;
-    }
-    let mut best: Option<(usize, Plane)> = None;
-    for _ in 0..iters {
-        let (i, j, k) = (
-            rng.random_range(0..pts.len()),
-            rng.random_range(0..pts.len()),
-            rng.random_range(0..pts.len()),
-        );
-        let n = (pts[j] - pts[i]).cross(&(pts[k] - pts[i]));
-        let nn = n.norm();
-        if nn < 1e-12 {
-            continue;
-        }
-        let n = n / nn;
-        let d = n.dot(&pts[i]);
-        let c = pts.iter().filter(|p| (n.dot(p) - d).abs() < tol).count();
-        if best.as_ref().is_none_or(|b| c > b.0) {
-            best = Some((c, Plane { normal: n, d }));
-        }
-    }
-    let (_, pl) = best?;
-    let inl: Vec<&Vector3<f64>> = pts
-        .iter()
-        .filter(|p| (pl.normal.dot(p) - pl.d).abs() < tol)
-        .collect();
-    if inl.len() < 3 {
-        return None;
-    }
-    let c = inl.iter().copied().sum::<Vector3<f64>>() / inl.len() as f64;
-    let mut cov = nalgebra::Matrix3::zeros();
-    for p in &inl {
-        let q = *p - c;
-        cov += q * q.transpose();
-    }
-    let eig = cov.symmetric_eigen();
-    let imin = eig.eigenvalues.imin();
-    let mut n: Vector3<f64> = eig.eigenvectors.column(imin).into();
-    if n.dot(&pl.normal) < 0.0 {
-        n = -n;
-    }
-    Some((
-        Plane {
-            normal: n,
-            d: n.dot(&c),
-        },
-        inl.len(),
-    ))
-}
 
 /// Median-of-recent-samples scale estimator (metres per map unit).
 #[derive(Clone, Debug, Default)]
@@ -137,55 +68,57 @@ impl ScaleEstimator {
 }
 
 /// One scale sample: `range_m` is the rangefinder reading along `ray` (unit, camera frame),
-/// `pts_cam` the map points in the camera frame (map units). Points within `cone` radians of
-/// below-the-horizon directions are fitted with a plane whose normal must be within
-/// `max_tilt` of the ray; the sample is range / (distance along the ray to that plane).
+/// `pts_cam` the map points in the camera frame (map units). The floor is taken as level with
+/// respect to the beam (a hovering drone is): each point at least 10° below the plane
+/// orthogonal to the beam has a height h = p·ray, and the floor is the densest cluster of
+/// heights (ties go to the lower surface, i.e. the larger h). The sample is range / h.
 pub fn scale_sample(
     range_m: f64,
     ray: &Vector3<f64>,
     pts_cam: &[Vector3<f64>],
     min_points: usize,
-    rng: &mut ChaCha8Rng,
-    scratch: &mut Vec<Vector3<f64>>,
+    scratch: &mut Vec<f64>,
 ) -> Option<f64> {
     scratch.clear();
-    // Candidate floor points: at least 10° below the plane orthogonal to the ray.
     let min_cos = (10f64).to_radians().sin();
-    scratch.extend(
-        pts_cam
-            .iter()
-            .filter(|p| p.normalize().dot(ray) > min_cos)
-            .copied(),
-    );
+    let mut dist = 0.0;
+    for p in pts_cam {
+        let n = p.norm();
+        if n > 0.0 && p.dot(ray) / n > min_cos {
+            scratch.push(p.dot(ray));
+            dist += n;
+        }
+    }
     if scratch.len() < min_points {
         return None;
     }
-    let med_dist = {
-        let mut d: Vec<f64> = scratch.iter().map(|p| p.norm()).collect();
-        d.sort_by(f64::total_cmp);
-        d[d.len() / 2]
-    };
-    let (pl, n_in) = fit_plane(scratch, 0.02 * med_dist, 100, rng)?;
-    if n_in < min_points || n_in * 2 < scratch.len() {
+    let tol = 0.02 * dist / scratch.len() as f64;
+    scratch.sort_by(f64::total_cmp);
+    // Densest window of width 2·tol (two pointers over the sorted heights).
+    let (mut best, mut best_n, mut j) = ((0usize, 0usize), 0usize, 0usize);
+    for i in 0..scratch.len() {
+        while scratch[i] - scratch[j] > 2.0 * tol {
+            j += 1;
+        }
+        if i + 1 - j >= best_n {
+            best_n = i + 1 - j;
+            best = (j, i + 1);
+        }
+    }
+    if best_n < min_points || best_n * 3 < scratch.len() {
         return None;
     }
-    let cos_tilt = pl.normal.dot(ray).abs();
-    if cos_tilt < (25f64).to_radians().cos() {
-        return None;
-    }
-    // The camera is the origin: distance along the ray to the plane n·x = d.
-    let along = pl.d / pl.normal.dot(ray);
-    (along > 0.0).then(|| range_m / along)
+    let cluster = &scratch[best.0..best.1];
+    let h = cluster[cluster.len() / 2];
+    (h > 0.0).then(|| range_m / h)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
 
     #[test]
     fn floor_plane_gives_the_scale() {
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
         // Camera looking forward 1.5 m (true) above a floor; the map is in units of 0.5 m.
         let unit = 0.5;
         let ray = Vector3::new(0.0, 1.0, 0.0); // camera y points down
@@ -200,7 +133,7 @@ mod tests {
             pts.push(Vector3::new(i as f64 * 0.2, -0.5, 6.0) / unit);
         }
         let mut scratch = Vec::new();
-        let s = scale_sample(1.5, &ray, &pts, 20, &mut rng, &mut scratch).unwrap();
+        let s = scale_sample(1.5, &ray, &pts, 20, &mut scratch).unwrap();
         assert!((s - unit).abs() < 1e-6, "{s}");
         let mut est = ScaleEstimator::new(5);
         for v in [0.5, 0.52, 0.49, 3.0, 0.5] {

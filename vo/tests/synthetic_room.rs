@@ -1,0 +1,284 @@
+//! The VO on a ray-cast synthetic room (textured wall and floor): translation is recovered in
+//! the right direction, and the failure modes are reported honestly — a blank wall or darkness
+//! drops quality to 0 at once, recovery re-initialises and counts a reset, a frozen camera stops
+//! the pose claim, pure rotation never produces translation, and a rangefinder gives metres.
+
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use vo::{
+    CameraIntrinsics, FrameInput, ImageView, ScaleStatus, TrackingState, Vo, VoConfig, VoEstimate,
+};
+
+const W: usize = 320;
+const H: usize = 240;
+const F: f64 = 250.0;
+
+fn hash(i: i64, j: i64, k: i64) -> f64 {
+    let mut h = (i as u64).wrapping_mul(0x9E3779B97F4A7C15)
+        ^ (j as u64).wrapping_mul(0xC2B2AE3D27D4EB4F)
+        ^ (k as u64).wrapping_mul(0x165667B19E3779F9);
+    h ^= h >> 31;
+    h = h.wrapping_mul(0xBF58476D1CE4E5B9);
+    h ^= h >> 29;
+    (h % 1000) as f64 / 1000.0
+}
+
+/// Random-intensity squares (10 cm) with a finer second layer: plenty of FAST corners.
+fn texture(u: f64, v: f64, plane: i64) -> f64 {
+    let a = hash((u / 0.1).floor() as i64, (v / 0.1).floor() as i64, plane);
+    let b = hash(
+        (u / 0.037).floor() as i64,
+        (v / 0.037).floor() as i64,
+        plane + 7,
+    );
+    40.0 + 150.0 * a + 50.0 * b
+}
+
+/// Renders the room seen by a camera at pose `t_wc` (camera: x right, y down, z forward; world
+/// = camera frame at the start). Wall at z = 4, floor at y = 1.2 (below), left wall at x = −3.
+fn render(t_wc: &Isometry3<f64>, blank: bool) -> Vec<u8> {
+    let mut img = vec![0u8; W * H];
+    if blank {
+        img.iter_mut()
+            .enumerate()
+            .for_each(|(i, p)| *p = 200 + (i * 7 % 3) as u8);
+        return img;
+    }
+    let c = t_wc.translation.vector;
+    let r = t_wc.rotation;
+    for y in 0..H {
+        for x in 0..W {
+            // 2×2 supersampling for anti-aliasing.
+            let mut acc = 0.0;
+            for (sx, sy) in [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)] {
+                let d = r * Vector3::new(
+                    (x as f64 + sx - W as f64 / 2.0) / F,
+                    (y as f64 + sy - H as f64 / 2.0) / F,
+                    1.0,
+                );
+                let mut best = (f64::MAX, 0.0);
+                let mut hit = |t: f64, val: f64| {
+                    if t > 1e-6 && t < best.0 {
+                        best = (t, val);
+                    }
+                };
+                if d.z.abs() > 1e-9 {
+                    let t = (4.0 - c.z) / d.z;
+                    let p = c + d * t;
+                    hit(t, texture(p.x, p.y, 1));
+                }
+                if d.y.abs() > 1e-9 {
+                    let t = (1.2 - c.y) / d.y;
+                    let p = c + d * t;
+                    hit(t, texture(p.x, p.z, 2));
+                }
+                if d.x.abs() > 1e-9 {
+                    let t = (-3.0 - c.x) / d.x;
+                    let p = c + d * t;
+                    hit(t, texture(p.z, p.y, 3));
+                }
+                acc += if best.0 < f64::MAX { best.1 } else { 0.0 };
+            }
+            img[y * W + x] = (acc / 4.0).clamp(0.0, 255.0) as u8;
+        }
+    }
+    img
+}
+
+fn camera() -> CameraIntrinsics {
+    CameraIntrinsics::pinhole(W, H, F, F, W as f64 / 2.0, H as f64 / 2.0)
+}
+
+fn step(vo: &mut Vo, i: usize, img: &[u8], range: Option<f32>) -> VoEstimate {
+    vo.process(&FrameInput {
+        t_us: i as u64 * 33_333,
+        image: ImageView::new(img, W, H, W).unwrap(),
+        range_m: range,
+        imu: &[],
+    })
+    .unwrap()
+}
+
+fn pose_at(i: usize) -> Isometry3<f64> {
+    // Sideways and slightly forward, 2 cm per frame, with a gentle yaw.
+    let t = i as f64;
+    Isometry3::from_parts(
+        Translation3::new(0.02 * t, 0.0, 0.008 * t),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_euler_angles(0.0, 0.002 * t, 0.0)),
+    )
+}
+
+#[test]
+fn translation_is_tracked_and_a_blank_wall_is_reported_then_recovered() {
+    let mut vo = Vo::new(VoConfig::new(camera())).unwrap();
+    let mut last = None;
+    for i in 0..40 {
+        let e = step(&mut vo, i, &render(&pose_at(i), false), None);
+        last = Some(e);
+    }
+    let e = last.unwrap();
+    assert_eq!(e.state, TrackingState::Tracking, "{e:?}");
+    assert!(e.quality > 50, "quality {}", e.quality);
+    assert_eq!(e.scale, ScaleStatus::Unknown);
+    assert_eq!(e.reset_counter, 0);
+    // Direction of travel (scale-free): mostly +x, a little +z.
+    let d = e.pose.translation.vector.normalize();
+    let truth = pose_at(39).translation.vector.normalize();
+    assert!(d.dot(&truth) > 0.98, "moved along {d}, truth {truth}");
+    assert!(e.points.iter().filter(|p| p.inlier).count() >= 20);
+
+    // A white wall: the pose claim stops on the very first frame.
+    let blank = render(&pose_at(40), true);
+    let e = step(&mut vo, 40, &blank, None);
+    assert_eq!(e.quality, 0);
+    assert!(e.pose_covariance[(0, 0)] > 1e3);
+    assert_ne!(e.state, TrackingState::Tracking);
+    // Texture again: the VO re-initialises and counts the reset.
+    let mut recovered = None;
+    for i in 41..90 {
+        let e = step(&mut vo, i, &render(&pose_at(i), false), None);
+        if e.state == TrackingState::Tracking && e.quality > 0 {
+            recovered = Some(e);
+            break;
+        }
+    }
+    let e = recovered.expect("did not recover after the blank wall");
+    assert_eq!(e.reset_counter, 1);
+}
+
+#[test]
+fn frozen_camera_stops_the_pose_claim() {
+    let mut vo = Vo::new(VoConfig::new(camera())).unwrap();
+    let mut i = 0;
+    let mut q = 0;
+    while i < 40 {
+        q = step(&mut vo, i, &render(&pose_at(i), false), None).quality;
+        i += 1;
+    }
+    assert!(q > 0);
+    let frozen = render(&pose_at(i - 1), false);
+    let qs: Vec<u8> = (0..4)
+        .map(|k| step(&mut vo, i + k, &frozen, None).quality)
+        .collect();
+    assert!(
+        qs[0] > 0,
+        "one repeated frame is a drone holding still, not a fault: {qs:?}"
+    );
+    assert_eq!(&qs[2..], &[0, 0], "{qs:?}");
+}
+
+#[test]
+fn pure_rotation_gives_no_translation_and_no_map() {
+    let mut vo = Vo::new(VoConfig::new(camera())).unwrap();
+    for i in 0..40 {
+        let r = Rotation3::from_euler_angles(0.0, 0.006 * i as f64, 0.002 * i as f64);
+        let pose = Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_rotation_matrix(&r),
+        );
+        let e = step(&mut vo, i, &render(&pose, false), None);
+        assert_ne!(
+            e.state,
+            TrackingState::Tracking,
+            "frame {i}: initialised on pure rotation"
+        );
+        assert_eq!(e.quality, 0);
+        assert_eq!(e.pose.translation.vector, Vector3::zeros());
+        if i == 39 {
+            assert_eq!(e.state, TrackingState::RotationOnly);
+            let err = e
+                .pose
+                .rotation
+                .angle_to(&UnitQuaternion::from_rotation_matrix(&r));
+            assert!(err < 0.01, "rotation error {err} rad");
+        }
+    }
+}
+
+#[test]
+fn rangefinder_gives_metric_scale() {
+    // Camera looking forward; the rangefinder points down the camera's y axis (body = camera
+    // here, so "down" in the body is +y), and the floor is 1.2 m below.
+    let mut cfg = VoConfig::new(camera());
+    cfg.rangefinder_dir_body = Vector3::new(0.0, 1.0, 0.0);
+    let mut vo = Vo::new(cfg).unwrap();
+    let mut first_metric: Option<(usize, Vector3<f64>)> = None;
+    let mut e = None;
+    for i in 0..70 {
+        let est = step(&mut vo, i, &render(&pose_at(i), false), Some(1.2));
+        if first_metric.is_none() && matches!(est.scale, ScaleStatus::Metric { .. }) {
+            first_metric = Some((i, est.pose.translation.vector));
+        }
+        e = Some(est);
+    }
+    let e = e.unwrap();
+    let (k, p0) = first_metric.unwrap_or_else(|| panic!("scale never became known: {e:?}"));
+    assert!(k < 40, "scale known only at frame {k}");
+    // Positions are metres from the moment the scale is known: compare the displacement since.
+    let truth = (pose_at(69).translation.vector - pose_at(k).translation.vector).norm();
+    let est = (e.pose.translation.vector - p0).norm();
+    assert!(
+        (est - truth).abs() < 0.1 * truth,
+        "travelled {est} m since frame {k}, truth {truth} m"
+    );
+}
+
+#[test]
+fn bad_input_is_an_error_not_a_panic() {
+    let mut vo = Vo::new(VoConfig::new(camera())).unwrap();
+    let small = vec![0u8; 100];
+    assert!(ImageView::new(&small, W, H, W).is_err());
+    let img = render(&pose_at(0), false);
+    step(&mut vo, 5, &img, None);
+    let e = vo.process(&FrameInput {
+        t_us: 0,
+        image: ImageView::new(&img, W, H, W).unwrap(),
+        range_m: None,
+        imu: &[],
+    });
+    assert!(matches!(e, Err(vo::VoError::TimeNotIncreasing { .. })));
+    let other = vec![0u8; 64 * 64];
+    let e = vo.process(&FrameInput {
+        t_us: 10_000_000,
+        image: ImageView::new(&other, 64, 64, 64).unwrap(),
+        range_m: None,
+        imu: &[],
+    });
+    assert!(matches!(e, Err(vo::VoError::FrameSizeChanged { .. })));
+    let mut bad = camera();
+    bad.fx = -1.0;
+    assert!(Vo::new(VoConfig::new(bad)).is_err());
+}
+/// Shape and scale consistency of a scale-free run: Sim(3) ATE (measured 1.0 cm over 1.3 m)
+/// and map-scale drift between the first and last 20 tracked frames (measured 6 %).
+#[test]
+fn synthetic_room_sim3_ate_is_about_a_centimetre() {
+    let mut vo = Vo::new(VoConfig::new(camera())).unwrap();
+    let (mut est, mut gt) = (Vec::new(), Vec::new());
+    for i in 0..70 {
+        let e = step(&mut vo, i, &render(&pose_at(i), false), None);
+        if e.quality > 0 {
+            est.push(e.pose.translation.vector);
+            gt.push(pose_at(i).translation.vector);
+        }
+    }
+    let s = vo::align::umeyama(&est, &gt, true).unwrap();
+    let ate = (est
+        .iter()
+        .zip(&gt)
+        .map(|(e, g)| (s.apply(e) - g).norm_squared())
+        .sum::<f64>()
+        / gt.len() as f64)
+        .sqrt();
+    let first = vo::align::umeyama(&est[..20], &gt[..20], true)
+        .unwrap()
+        .scale;
+    let last = vo::align::umeyama(&est[est.len() - 20..], &gt[gt.len() - 20..], true)
+        .unwrap()
+        .scale;
+    assert!(est.len() >= 60, "tracked {} of 70 frames", est.len());
+    assert!(ate < 0.02, "Sim(3) ATE {ate} m");
+    assert!(
+        (last / first - 1.0).abs() < 0.1,
+        "scale drift {first} -> {last}"
+    );
+}
