@@ -1,0 +1,339 @@
+//! The physics child process: `physics.py` run by the venv's Python, driven in lockstep over
+//! its stdin/stdout pipes.
+//!
+//! Every read waits at most a timeout (poll(2) on the pipe), so a child that hangs is killed
+//! and reported; a child that dies is noticed at once (its stdout closes) and reported with
+//! its exit status and its last stderr lines, which a thread keeps. Dropping the client kills
+//! the child and reaps it: no orphan, no zombie. Should the bench itself die, the child reads
+//! end of input and exits.
+
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+
+use super::PhysicsError;
+use super::protocol::{self, HELLO_FIXED, Hello, REP_SIZE, REQ_SIZE, Reply, Request};
+
+/// The child program, embedded so the bench binary runs from anywhere.
+pub const SCRIPT: &str = include_str!("../../python/physics.py");
+
+/// How many stderr lines of the child an error quotes.
+const STDERR_LINES: usize = 20;
+
+/// How the child is started and how long the bench waits for it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChildOptions {
+    /// The Python interpreter; `None`: `VOBENCH_PYTHON`, else `<workspace>/.venv/bin/python`.
+    pub python: Option<PathBuf>,
+    /// Longest wait for the handshake (importing MuJoCo and compiling the model).
+    pub handshake_timeout: Duration,
+    /// Longest wait for one step's reply.
+    pub step_timeout: Duration,
+}
+
+impl Default for ChildOptions {
+    fn default() -> Self {
+        ChildOptions {
+            python: None,
+            handshake_timeout: Duration::from_secs(30),
+            step_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+/// The Python interpreter to run the child with: `VOBENCH_PYTHON`, else the workspace's
+/// `.venv/bin/python`; an error saying how to get one when it is missing.
+pub fn find_python() -> Result<PathBuf, PhysicsError> {
+    let (path, from) = match std::env::var_os("VOBENCH_PYTHON") {
+        Some(p) if !p.is_empty() => (PathBuf::from(p), "VOBENCH_PYTHON"),
+        _ => (
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("..")
+                .join(".venv/bin/python"),
+            "the workspace venv",
+        ),
+    };
+    if path.is_file() {
+        Ok(path)
+    } else {
+        Err(PhysicsError::NoPython {
+            path,
+            from: from.to_string(),
+        })
+    }
+}
+
+/// A running physics child.
+pub struct PhysicsClient {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: ChildStdout,
+    tail: Arc<Mutex<VecDeque<String>>>,
+    stderr_done: mpsc::Receiver<()>,
+    step_timeout: Duration,
+    hello: Hello,
+    req: [u8; REQ_SIZE],
+    rep: [u8; REP_SIZE],
+    /// Set once the child failed: every later call repeats the error instead of waiting.
+    dead: Option<String>,
+}
+
+impl std::fmt::Debug for PhysicsClient {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PhysicsClient")
+            .field("pid", &self.child.id())
+            .field("hello", &self.hello)
+            .finish()
+    }
+}
+
+impl PhysicsClient {
+    /// Start the child and hand it the model.
+    pub fn start(mjcf: &str, opts: &ChildOptions) -> Result<PhysicsClient, PhysicsError> {
+        let python = match &opts.python {
+            Some(p) if p.is_file() => p.clone(),
+            Some(p) => {
+                return Err(PhysicsError::NoPython {
+                    path: p.clone(),
+                    from: "the physics options".into(),
+                });
+            }
+            None => find_python()?,
+        };
+        let mut child = Command::new(&python)
+            .arg("-c")
+            .arg(SCRIPT)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| PhysicsError::Spawn {
+                python: python.clone(),
+                source: e,
+            })?;
+        let stdin = child.stdin.take().expect("piped stdin");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let stderr = child.stderr.take().expect("piped stderr");
+        let tail = Arc::new(Mutex::new(VecDeque::new()));
+        let (done_tx, stderr_done) = mpsc::channel();
+        {
+            let tail = Arc::clone(&tail);
+            std::thread::Builder::new()
+                .name("physics-stderr".into())
+                .spawn(move || {
+                    let mut r = BufReader::new(stderr);
+                    let mut line = String::new();
+                    while matches!(r.read_line(&mut line), Ok(n) if n > 0) {
+                        let mut t = tail.lock().unwrap_or_else(|p| p.into_inner());
+                        if t.len() == STDERR_LINES {
+                            t.pop_front();
+                        }
+                        t.push_back(line.trim_end().to_string());
+                        line.clear();
+                    }
+                    let _ = done_tx.send(());
+                })
+                .map_err(|e| PhysicsError::Spawn {
+                    python: python.clone(),
+                    source: e,
+                })?;
+        }
+        let mut c = PhysicsClient {
+            child,
+            stdin,
+            stdout,
+            tail,
+            stderr_done,
+            step_timeout: opts.step_timeout,
+            hello: Hello {
+                version: 0,
+                ngeom: 0,
+                nbody: 0,
+                nsensordata: 0,
+                mujoco_version: String::new(),
+            },
+            req: [0; REQ_SIZE],
+            rep: [0; REP_SIZE],
+            dead: None,
+        };
+        c.handshake(mjcf, opts.handshake_timeout)?;
+        Ok(c)
+    }
+
+    fn handshake(&mut self, mjcf: &str, timeout: Duration) -> Result<(), PhysicsError> {
+        let msg = protocol::encode_handshake(mjcf);
+        if let Err(e) = self.stdin.write_all(&msg).and_then(|_| self.stdin.flush()) {
+            return Err(self.fail(&format!("refused the model ({e})")));
+        }
+        let mut fixed = [0u8; HELLO_FIXED];
+        self.read_exact_within(&mut fixed, timeout, "the handshake")?;
+        let (mut hello, n) = protocol::decode_hello_fixed(&fixed).map_err(|e| self.fail(&e))?;
+        let mut ver = vec![0u8; n];
+        self.read_exact_within(&mut ver, timeout, "the handshake")?;
+        hello.mujoco_version = String::from_utf8_lossy(&ver).into_owned();
+        self.hello = hello;
+        Ok(())
+    }
+
+    /// What the child reported at the handshake (MuJoCo version, model sizes).
+    pub fn hello(&self) -> &Hello {
+        &self.hello
+    }
+
+    /// The child's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// One lockstep round trip.
+    pub fn request(&mut self, req: &Request) -> Result<Reply, PhysicsError> {
+        req.encode(&mut self.req);
+        self.round_trip()
+    }
+
+    /// One step: the hot path, without allocation.
+    pub fn step(
+        &mut self,
+        substeps: u32,
+        dt: f64,
+        thrust: &[f64; 4],
+        force: &[f64; 3],
+    ) -> Result<Reply, PhysicsError> {
+        Request::encode_step(&mut self.req, substeps, dt, thrust, force);
+        self.round_trip()
+    }
+
+    fn round_trip(&mut self) -> Result<Reply, PhysicsError> {
+        if let Some(e) = &self.dead {
+            return Err(PhysicsError::Dead(e.clone()));
+        }
+        if let Err(e) = self.stdin.write_all(&self.req) {
+            return Err(self.fail(&format!("stopped reading its requests ({e})")));
+        }
+        let mut rep = [0u8; REP_SIZE];
+        self.read_exact_within(&mut rep, self.step_timeout, "a step")?;
+        self.rep = rep;
+        Ok(Reply::decode(&self.rep))
+    }
+
+    /// Fill `buf` from the child's stdout within `timeout`; death or a hang is an error.
+    fn read_exact_within(
+        &mut self,
+        buf: &mut [u8],
+        timeout: Duration,
+        during: &str,
+    ) -> Result<(), PhysicsError> {
+        let deadline = Instant::now() + timeout;
+        let mut got = 0;
+        while got < buf.len() {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(self.hung(during, timeout));
+            }
+            let mut pfd = libc::pollfd {
+                fd: self.stdout.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            let ms = left.as_millis().clamp(1, i32::MAX as u128) as i32;
+            // SAFETY: one valid pollfd for the duration of the call.
+            let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
+            if rc < 0 {
+                let e = std::io::Error::last_os_error();
+                if e.kind() == ErrorKind::Interrupted {
+                    continue;
+                }
+                return Err(self.fail(&format!("could not be waited on ({e})")));
+            }
+            if rc == 0 {
+                continue; // the deadline check above decides
+            }
+            match self.stdout.read(&mut buf[got..]) {
+                Ok(0) => return Err(self.fail(&format!("closed its output during {during}"))),
+                Ok(n) => got += n,
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) => return Err(self.fail(&format!("output failed during {during} ({e})"))),
+            }
+        }
+        Ok(())
+    }
+
+    fn hung(&mut self, during: &str, timeout: Duration) -> PhysicsError {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = self.stderr_done.recv_timeout(Duration::from_millis(300));
+        let e = format!(
+            "the physics child (pid {}) did not answer {during} within {timeout:?}; killed it. {}",
+            self.child.id(),
+            self.stderr_report()
+        );
+        self.dead = Some(e.clone());
+        PhysicsError::Hung(e)
+    }
+
+    /// The child failed (died or broke the protocol): reap it and describe it.
+    fn fail(&mut self, what: &str) -> PhysicsError {
+        // A dying child closes its pipes just before it exits: give it a moment.
+        let mut status = None;
+        let until = Instant::now() + Duration::from_millis(500);
+        while Instant::now() < until {
+            match self.child.try_wait() {
+                Ok(Some(s)) => {
+                    status = Some(s);
+                    break;
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(2)),
+                Err(_) => break,
+            }
+        }
+        if status.is_none() {
+            let _ = self.child.kill();
+            status = self.child.wait().ok();
+        }
+        let _ = self.stderr_done.recv_timeout(Duration::from_millis(300));
+        let status = status.map_or_else(|| "unknown status".to_string(), describe_status);
+        let e = format!(
+            "the physics child (pid {}) {what}; it {status}. {}",
+            self.child.id(),
+            self.stderr_report()
+        );
+        self.dead = Some(e.clone());
+        PhysicsError::Died(e)
+    }
+
+    fn stderr_report(&self) -> String {
+        let t = self.tail.lock().unwrap_or_else(|p| p.into_inner());
+        if t.is_empty() {
+            "It wrote nothing to stderr.".to_string()
+        } else {
+            let lines: Vec<&str> = t.iter().map(String::as_str).collect();
+            let mut s = format!("Its last stderr lines:\n  {}", lines.join("\n  "));
+            if lines.iter().any(|l| l.contains("No module named")) {
+                s.push_str("\n(run ci/setup.sh to create the venv with MuJoCo)");
+            }
+            s
+        }
+    }
+}
+
+fn describe_status(s: std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (s.code(), s.signal()) {
+        (Some(c), _) => format!("exited with status {c}"),
+        (None, Some(sig)) => format!("was killed by signal {sig}"),
+        _ => format!("ended ({s})"),
+    }
+}
+
+impl Drop for PhysicsClient {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
+}

@@ -1,0 +1,132 @@
+//! The physics child process: death, hangs, bad models and a missing interpreter are clear
+//! errors within their timeouts, and nothing is left running.
+
+mod physics_common;
+
+use std::io::Write;
+use std::os::unix::fs::PermissionsExt;
+use std::time::{Duration, Instant};
+
+use physics_common::{FRAME_US, hovering, room};
+use sim::physics::{ChildOptions, PhysicsClient, PhysicsError, find_python};
+
+fn alive(pid: u32) -> bool {
+    // SAFETY: signal 0 only checks whether the process exists.
+    unsafe { libc::kill(pid as i32, 0) == 0 }
+}
+
+#[test]
+fn killing_the_child_mid_run_is_a_clear_error_within_a_second() {
+    let s = room("", "");
+    let mut q = hovering(&s, [0.0, 0.0, 1.5]);
+    let h = q.hover_pwm();
+    for _ in 0..100 {
+        q.step([h; 4], FRAME_US).unwrap();
+    }
+    let pid = q.child_pid();
+    // SAFETY: killing our own child by its pid.
+    assert_eq!(unsafe { libc::kill(pid as i32, libc::SIGKILL) }, 0);
+    let t = Instant::now();
+    let err = loop {
+        match q.step([h; 4], FRAME_US) {
+            Ok(_) => assert!(t.elapsed() < Duration::from_secs(1), "still stepping"),
+            Err(e) => break e,
+        }
+    };
+    assert!(
+        t.elapsed() < Duration::from_secs(1),
+        "took {:?}",
+        t.elapsed()
+    );
+    let msg = err.to_string();
+    assert!(matches!(err, PhysicsError::Died(_)), "{err:?}");
+    assert!(
+        msg.contains("physics child") && msg.contains("signal 9"),
+        "{msg}"
+    );
+    // The failure sticks: the next call says so at once instead of waiting.
+    let again = q.step([h; 4], FRAME_US).unwrap_err();
+    assert!(matches!(again, PhysicsError::Dead(_)), "{again:?}");
+    assert!(!alive(pid));
+}
+
+#[test]
+fn dropping_the_physics_ends_the_child() {
+    let s = room("", "");
+    let q = hovering(&s, [0.0, 0.0, 1.5]);
+    let pid = q.child_pid();
+    assert!(alive(pid));
+    drop(q);
+    assert!(!alive(pid), "child {pid} outlived its Quad");
+}
+
+#[test]
+fn a_model_mujoco_rejects_is_reported_with_mujocos_message() {
+    let xml = r#"<mujoco><worldbody><geom type="box" size="1 1"/></worldbody></mujoco>"#;
+    let err = PhysicsClient::start(xml, &ChildOptions::default()).unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("MuJoCo rejected the model"), "{msg}");
+    assert!(msg.contains("exited with status 3"), "{msg}");
+}
+
+#[test]
+fn a_missing_interpreter_says_how_to_get_one() {
+    let opts = ChildOptions {
+        python: Some("/nonexistent/vobench/python".into()),
+        ..ChildOptions::default()
+    };
+    let err = PhysicsClient::start("<mujoco/>", &opts).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("/nonexistent/vobench/python") && msg.contains("ci/setup.sh"),
+        "{msg}"
+    );
+    assert!(find_python().is_ok(), "the venv this test suite runs with");
+}
+
+#[test]
+fn a_hung_child_is_killed_and_reported_with_its_stderr() {
+    // A stand-in "interpreter" that says something and then never answers.
+    let dir = std::env::temp_dir().join(format!("vobench-hang-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let script = dir.join("python");
+    let mut f = std::fs::File::create(&script).unwrap();
+    writeln!(
+        f,
+        "#!/bin/sh\necho \"loading the model, slowly\" >&2\nexec sleep 30"
+    )
+    .unwrap();
+    drop(f);
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let opts = ChildOptions {
+        python: Some(script),
+        handshake_timeout: Duration::from_millis(500),
+        ..ChildOptions::default()
+    };
+    let t = Instant::now();
+    let err = PhysicsClient::start("<mujoco/>", &opts).unwrap_err();
+    assert!(
+        t.elapsed() < Duration::from_secs(2),
+        "took {:?}",
+        t.elapsed()
+    );
+    let msg = err.to_string();
+    assert!(matches!(err, PhysicsError::Hung(_)), "{err:?}");
+    assert!(
+        msg.contains("did not answer the handshake within 500ms"),
+        "{msg}"
+    );
+    assert!(msg.contains("loading the model, slowly"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_handshake_reports_mujoco_4() {
+    let s = room("", "");
+    let q = hovering(&s, [0.0, 0.0, 1.5]);
+    let hello = q.hello();
+    assert!(hello.mujoco_version.starts_with("4."), "{hello:?}");
+    let world = sim::world::World::from_scenario(&s);
+    // The world's solids plus the drone's frame, collision hull and four rotors.
+    assert_eq!(hello.ngeom as usize, world.solids.len() + 6);
+}
