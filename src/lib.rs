@@ -4,4 +4,5 @@
 
 pub mod cmd;
 pub mod metrics;
+pub mod mission;
 pub mod plot;
