@@ -185,7 +185,10 @@ mod tests {
             ..honest
         };
         let h = VoHonesty::from_samples(&[honest, blind]);
-        assert_eq!(h.within_3sigma_fraction, 1.0, "a blind frame claims nothing");
+        assert_eq!(
+            h.within_3sigma_fraction, 1.0,
+            "a blind frame claims nothing"
+        );
         let l = VoHonesty::from_samples(&[liar]);
         assert_eq!(l.within_3sigma_fraction, 0.0);
         assert!(l.nees_mean > 1000.0);

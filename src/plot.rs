@@ -29,7 +29,9 @@ pub const FAULT: RGBColor = RGBColor(255, 200, 120);
 fn range(points: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
     let (lo, hi) = points
         .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
     if lo > hi {
         return (-1.0, 1.0);
     }
@@ -56,8 +58,14 @@ pub fn run_plot(
     let (left, right) = root.split_horizontally(620);
 
     // Top-down, equal scale on both axes.
-    let (x0, x1) = range(paths.iter().flat_map(|s| s.points.iter().map(|p| p.0)), 0.25);
-    let (y0, y1) = range(paths.iter().flat_map(|s| s.points.iter().map(|p| p.1)), 0.25);
+    let (x0, x1) = range(
+        paths.iter().flat_map(|s| s.points.iter().map(|p| p.0)),
+        0.25,
+    );
+    let (y0, y1) = range(
+        paths.iter().flat_map(|s| s.points.iter().map(|p| p.1)),
+        0.25,
+    );
     let half = (x1 - x0).max(y1 - y0) / 2.0;
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
     let mut chart = ChartBuilder::on(&left)
@@ -76,7 +84,10 @@ pub fn run_plot(
     for s in paths {
         let color = s.color;
         chart
-            .draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                s.points.iter().copied(),
+                color.stroke_width(2),
+            ))
             .map_err(|e| err(&e))?
             .label(s.name)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
@@ -139,7 +150,10 @@ pub fn run_plot(
     for s in timeline {
         let color = s.color;
         chart
-            .draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                s.points.iter().copied(),
+                color.stroke_width(2),
+            ))
             .map_err(|e| err(&e))?
             .label(s.name)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
@@ -169,7 +183,9 @@ mod tests {
                 (a.cos(), a.sin())
             })
             .collect();
-        let drift: Vec<(f64, f64)> = (0..100).map(|i| (i as f64 * 0.1, i as f64 * 0.001)).collect();
+        let drift: Vec<(f64, f64)> = (0..100)
+            .map(|i| (i as f64 * 0.1, i as f64 * 0.001))
+            .collect();
         run_plot(
             &out,
             "test",

@@ -14,8 +14,16 @@ fn committed_scenes_are_ok() {
     let files = scenes::scene_files_in(std::path::Path::new("scenes")).unwrap();
     let out = vobench().arg("check").args(&files).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(stdout.lines().filter(|l| l.ends_with(": ok")).count(), files.len(), "{stdout}");
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        stdout.lines().filter(|l| l.ends_with(": ok")).count(),
+        files.len(),
+        "{stdout}"
+    );
 }
 
 #[test]
