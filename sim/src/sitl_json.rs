@@ -274,6 +274,8 @@ pub struct SitlJsonBackend {
     home: Vector3<f64>,
     tracker: FrameTracker,
     last_reply: Vec<u8>,
+    /// Where the answer to the step last taken goes, while the caller still holds it back.
+    pending: Option<SocketAddr>,
     /// The clock in whole µs at the current frame rate: t = base + n·1e6/rate, so a 1200 Hz
     /// run keeps exact time with 833/834 µs steps.
     rate: u16,
@@ -299,6 +301,7 @@ impl SitlJsonBackend {
             home,
             tracker: FrameTracker::default(),
             last_reply: Vec::new(),
+            pending: None,
             rate: 0,
             rate_base_us: 0,
             rate_steps: 0,
@@ -328,6 +331,17 @@ impl SitlJsonBackend {
     /// when `timeout` passed without one (resends and malformed packets are answered or
     /// counted meanwhile).
     pub fn serve_step(&mut self, timeout: Duration) -> Result<Option<Step>, SitlError> {
+        let step = self.step_deferred(timeout)?;
+        self.answer()?;
+        Ok(step)
+    }
+
+    /// Like [`serve_step`](Self::serve_step), but hold the answer back until
+    /// [`answer`](Self::answer): whatever the caller sends the flight controller for this step
+    /// (MAVLink) is then written before the flight controller can take its next step, which
+    /// makes a lockstep run repeatable.
+    pub fn step_deferred(&mut self, timeout: Duration) -> Result<Option<Step>, SitlError> {
+        self.answer()?;
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -414,13 +428,21 @@ impl SitlJsonBackend {
         let line = JsonState::from_state(&state, &readings, self.home, self.has_rng).to_line();
         self.last_reply.clear();
         self.last_reply.extend_from_slice(line.as_bytes());
-        self.send(from)?;
+        self.pending = Some(from);
         Ok(Some(Step {
             packet: pkt,
             state,
             readings,
             restarted,
         }))
+    }
+
+    /// Send the answer held back by [`step_deferred`](Self::step_deferred) (no-op if none).
+    pub fn answer(&mut self) -> Result<(), SitlError> {
+        match self.pending.take() {
+            Some(to) => self.send(to),
+            None => Ok(()),
+        }
     }
 
     fn send(&self, to: SocketAddr) -> Result<(), SitlError> {

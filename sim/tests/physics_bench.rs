@@ -29,8 +29,8 @@ fn physics_steps_per_second() {
         "/../scenes/office_hover.toml"
     )))
     .unwrap();
-    for substeps in [1, 2, 4] {
-        let r = bench_physics(&s, 200_000, substeps, &ChildOptions::default()).unwrap();
+    for substeps in [1, 4] {
+        let r = bench_physics(&s, 100_000, substeps, &ChildOptions::default()).unwrap();
         println!(
             "physics office_hover: {substeps} sub-step(s)/round trip: {:.0} steps/s, {:.0} round trips/s, CPU {:.1} µs/step",
             r.steps_per_s,

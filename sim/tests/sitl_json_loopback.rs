@@ -234,3 +234,25 @@ fn serve_hands_every_step_to_the_bench_and_reports_silence() {
     be.serve(Duration::from_secs(5), |_| false).unwrap();
     assert_eq!(be.stats().steps, 11);
 }
+
+#[test]
+fn a_deferred_step_is_answered_only_when_the_bench_says_so() {
+    let s = room("", "");
+    let mut be =
+        SitlJsonBackend::bind("127.0.0.1:0", quad(&s, None), Sensors::for_scenario(&s, 1)).unwrap();
+    let sock = sitl();
+    sock.send_to(&packet(0, 1000, 16), be.local_addr().unwrap())
+        .unwrap();
+    let step = be.step_deferred(WAIT).unwrap().expect("a step");
+    sock.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    assert!(sock.recv(&mut [0u8; 512]).is_err(), "answered too early");
+    be.answer().unwrap();
+    sock.set_read_timeout(Some(WAIT)).unwrap();
+    let (_, v) = answer(&sock);
+    assert!((v["timestamp"].as_f64().unwrap() - step.state.t_us as f64 * 1e-6).abs() < 1e-15);
+    be.answer().unwrap(); // nothing pending: a no-op
+    sock.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    assert!(sock.recv(&mut [0u8; 512]).is_err());
+}
