@@ -110,18 +110,21 @@ def main():
     # Scatter each request straight into MuJoCo's ctrl and xfrc_applied, gather each reply
     # straight from qpos, qvel and sensordata: one readv and one writev per step, no copies.
     head = bytearray(16)  # u32 op, u32 nsub, f64 dt (or the first SET_STATE value)
-    head_u32 = np.frombuffer(head, dtype=np.uint32, count=2, offset=0)
-    head_f64 = np.frombuffer(head, dtype=np.float64, count=1, offset=8)
+    # memoryview casts index to plain Python ints and floats (cheaper than numpy scalars).
+    head_u32 = memoryview(head)[0:8].cast("I")
+    head_f64 = memoryview(head)[8:16].cast("d")
     pad = bytearray(16)
     req_bufs = [head, memoryview(ctrl).cast("B"), memoryview(xfrc).cast("B"), pad]
     assert sum(len(memoryview(b)) for b in req_bufs) == REQ_SIZE
 
     time_out = np.zeros(1)
+    time_mv = memoryview(time_out)
     contact_out = np.array([0, -1], dtype=np.int32)
     rep_bufs = [time_out, qpos, qvel, sens, contact_out]
     assert sum(a.nbytes for a in rep_bufs) == REP_SIZE
     in_fd = raw_in.fileno()
     readv, writev = os.readv, os.writev
+    h_now = opt.timestep
 
     while True:
         n = readv(in_fd, req_bufs)
@@ -130,17 +133,17 @@ def main():
                 return 0
         op = head_u32[0]
         if op == OP_STEP:
-            nsub = int(head_u32[1]) or 1
+            nsub = head_u32[1] or 1
             h = head_f64[0] / nsub
-            if h != opt.timestep:
+            if h != h_now:
                 if not h > 0.0:
                     sys.stderr.write(f"physics.py: step dt must be > 0, got {head_f64[0]}\n")
                     return 4
-                opt.timestep = h
+                opt.timestep = h_now = h
             step(m, d, nsub)
         elif op == OP_SET_STATE:
             # The payload landed in ctrl/xfrc: take it out, then clear the forces.
-            pay = np.concatenate([head_f64, ctrl, xfrc, np.frombuffer(pad, dtype=np.float64)])
+            pay = np.concatenate([[head_f64[0]], ctrl, xfrc, np.frombuffer(pad, dtype=np.float64)])
             ctrl[:] = 0.0
             xfrc[:] = 0.0
             if head_u32[1] & 1:  # a restart: time 0, no forces, no warm start
@@ -154,7 +157,7 @@ def main():
             sys.stderr.write(f"physics.py: unknown op {op}\n")
             return 4
 
-        time_out[0] = d.time
+        time_mv[0] = d.time
         ncon = d.ncon
         if ncon:
             mask, deepest, best = 0, -1, 1e9

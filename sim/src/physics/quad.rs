@@ -332,8 +332,9 @@ fn cpu_seconds(pid: &str) -> Option<f64> {
     (hz > 0.0).then(|| ticks / hz)
 }
 
-/// Hover a scene's vehicle for `steps` MuJoCo steps at 1200 Hz (ArduPilot's SIM_RATE_HZ)
-/// and measure the rate, child round trips included (start-up excluded).
+/// Hover a scene's vehicle at its take-off altitude (the hold phase that makes up most of a
+/// run) for `steps` MuJoCo steps at 1200 Hz (ArduPilot's SIM_RATE_HZ) and measure the rate,
+/// child round trips included (start-up excluded).
 pub fn bench_physics(
     s: &Scenario,
     steps: u64,
@@ -341,13 +342,28 @@ pub fn bench_physics(
     child: &ChildOptions,
 ) -> Result<BenchResult, PhysicsError> {
     let substeps = substeps.max(1);
+    let params = s
+        .vehicle
+        .resolve()
+        .ok_or_else(|| PhysicsError::Scene("unknown vehicle preset".into()))?;
+    let altitude = s
+        .mission
+        .iter()
+        .find_map(|m| match m {
+            scenes::MissionStep::Takeoff { altitude, .. } => Some(*altitude as f64),
+            _ => None,
+        })
+        .unwrap_or(1.0);
+    let mut start = default_home(s, &Airframe::new(params));
+    start.position.z += altitude;
     let opts = PhysicsOptions {
         child: child.clone(),
         substeps,
-        start: None,
+        start: Some(start),
     };
     let mut q = Quad::for_scenario(s, &opts)?;
     let pwm = [q.hover_pwm(); 4];
+    q.motors_mut().settle(pwm);
     let requests = steps.div_ceil(substeps as u64).max(1);
     // One servo frame at 1200 Hz is 833 µs; a request of n sub-steps covers n frames.
     let dt_us = 833 * substeps as u64;
