@@ -6,6 +6,7 @@
 //! time it passes in ([`Bridge::send_nav`], [`Bridge::advance`]); only the waits for
 //! acknowledgements use the wall clock, as bounds.
 
+pub mod blocking;
 pub mod control;
 pub mod error;
 pub mod faults;
@@ -13,6 +14,7 @@ pub mod link;
 pub mod nav;
 pub mod telemetry;
 
+pub use blocking::BlockingBridge;
 pub use control::CopterMode;
 pub use error::BridgeError;
 pub use faults::{Fate, FaultKind, FaultWindow, LinkFaults};

@@ -92,6 +92,7 @@ pub(crate) struct Inner {
     pub(crate) cfg: BridgeConfig,
     pub(crate) events: broadcast::Sender<Telemetry>,
     sim: Mutex<SimSide>,
+    tasks: Mutex<Vec<tokio::task::AbortHandle>>,
 }
 
 /// The link to one flight controller. Cheap to clone; all clones share the connection.
@@ -132,11 +133,12 @@ impl Bridge {
                 cfg,
                 events,
                 sim: Mutex::new(sim),
+                tasks: Mutex::new(Vec::new()),
             }),
         };
         // The reader ends when the link closes or the runtime shuts down.
         let inner = bridge.inner.clone();
-        tokio::spawn(async move {
+        let reader = tokio::spawn(async move {
             loop {
                 match inner.conn.recv().await {
                     Ok((header, msg)) => {
@@ -155,9 +157,15 @@ impl Bridge {
                 }
             }
         });
+        bridge
+            .inner
+            .tasks
+            .lock()
+            .expect("bridge tasks")
+            .push(reader.abort_handle());
         if bridge.inner.cfg.wall_clock_heartbeat {
             let weak = Arc::downgrade(&bridge.inner);
-            tokio::spawn(async move {
+            let beat = tokio::spawn(async move {
                 let mut tick = tokio::time::interval(Duration::from_secs(1));
                 loop {
                     tick.tick().await;
@@ -165,8 +173,21 @@ impl Bridge {
                     let _ = Bridge { inner }.send(&heartbeat()).await;
                 }
             });
+            bridge
+                .inner
+                .tasks
+                .lock()
+                .expect("bridge tasks")
+                .push(beat.abort_handle());
         }
         Ok(bridge)
+    }
+
+    /// Stop the reader and heartbeat tasks; the link closes when the last clone is dropped.
+    pub fn close(&self) {
+        for t in self.inner.tasks.lock().expect("bridge tasks").drain(..) {
+            t.abort();
+        }
     }
 
     /// Telemetry events from now on. Subscribe before sending what they answer.
