@@ -3,6 +3,8 @@
 //! every metric lives here.
 
 pub mod cmd;
+pub mod dataset;
 pub mod metrics;
 pub mod mission;
 pub mod plot;
+pub mod traj;

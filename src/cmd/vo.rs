@@ -1,1 +1,286 @@
-//! `vobench vo`.
+//! `vobench vo SEQUENCE_DIR [--groundtruth FILE] [--out DIR]`: runs the VO offline on a recorded
+//! sequence (EuRoC, TUM RGB-D or KITTI odometry layout, detected automatically) and scores it
+//! against ground truth: `vo.tum`, `gt.tum`, `metrics.json`, `plot.png` in `--out`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector3;
+use serde_json::json;
+use vo::{FrameInput, ImageView, ScaleStatus, Vo, VoConfig};
+
+use crate::dataset;
+use crate::traj::{self, Alignment, Trajectory};
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct VoArgs {
+    /// Sequence directory: EuRoC (`[mav0/]cam0/data/`), TUM RGB-D (`rgb.txt`) or KITTI odometry
+    /// (`image_0/` + `calib.txt`).
+    pub sequence: PathBuf,
+    /// Ground truth to score against instead of the sequence's own: TUM (8 columns) or KITTI
+    /// poses (12 columns, timed by the sequence's frames).
+    #[arg(long)]
+    pub groundtruth: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out/vo")]
+    pub out: PathBuf,
+    /// Seed of the VO's RANSAC.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Process at most this many frames.
+    #[arg(long)]
+    pub max_frames: Option<usize>,
+}
+
+/// What one offline run produced (also written to `metrics.json`).
+#[derive(Clone, Debug)]
+pub struct VoRun {
+    pub estimate: Trajectory,
+    pub groundtruth: Option<Trajectory>,
+    pub metrics: serde_json::Value,
+}
+
+pub fn run(args: &VoArgs) -> Result<()> {
+    let r = evaluate(args)?;
+    let m = &r.metrics["vo"];
+    println!(
+        "vo: {} frames, tracked {:.0} %, resets {}, ATE {} m (Sim(3) {} m), drift {} %, {:.2} ms/frame -> {}",
+        m["frames"],
+        m["tracked_fraction"].as_f64().unwrap_or(0.0) * 100.0,
+        m["resets"],
+        fmt(&m["ate_rmse_m"]),
+        fmt(&m["ate_sim3_rmse_m"]),
+        fmt(&m["drift_pct"]),
+        r.metrics["timing"]["vo_ms_per_frame_mean"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn fmt(v: &serde_json::Value) -> String {
+    v.as_f64()
+        .map(|x| format!("{x:.3}"))
+        .unwrap_or_else(|| "n/a".into())
+}
+
+/// Runs the VO on the sequence and writes the outputs; returns them.
+pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
+    let seq = dataset::open(&args.sequence)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let stamps: Vec<f64> = seq.frames.iter().map(|f| f.t_us as f64 * 1e-6).collect();
+    let gt = match &args.groundtruth {
+        Some(p) => Some(dataset::read_groundtruth(p, &stamps)?),
+        None => seq.groundtruth.clone(),
+    };
+    let mut cfg = VoConfig::new(seq.camera);
+    cfg.body_from_camera = seq.body_from_camera;
+    cfg.seed = args.seed;
+    // Keep about one feature per 1000 px² and 200–400 features in all.
+    let area = (seq.camera.width * seq.camera.height) as f64;
+    cfg.max_features = ((area / 1000.0) as usize).clamp(200, 400);
+    cfg.cell_size = ((area / cfg.max_features as f64).sqrt() * 0.9) as usize;
+    let mut vo = Vo::new(cfg).context("VO configuration")?;
+
+    let n = args.max_frames.unwrap_or(usize::MAX).min(seq.frames.len());
+    let mut est = Trajectory::default();
+    let mut ms = Vec::with_capacity(n);
+    let (mut tracked, mut resets, mut metric) = (0usize, 0u32, false);
+    for f in &seq.frames[..n] {
+        let img = dataset::load_gray(&f.path)?;
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let view = ImageView::new(img.as_raw(), w, h, w)?;
+        let t0 = Instant::now();
+        let e = vo
+            .process(&FrameInput {
+                t_us: f.t_us,
+                image: view,
+                range_m: None,
+                imu: &[],
+            })
+            .with_context(|| format!("VO failed on {}", f.path.display()))?;
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        resets = e.reset_counter;
+        metric = matches!(e.scale, ScaleStatus::Metric { .. });
+        // Only poses the VO claims (quality > 0) go into the trajectory, as evo expects.
+        if e.quality > 0 {
+            tracked += 1;
+            est.push(f.t_us as f64 * 1e-6, e.pose);
+        }
+    }
+    est.write_tum(&args.out.join("vo.tum"))?;
+    if let Some(g) = &gt {
+        g.write_tum(&args.out.join("gt.tum"))?;
+    }
+
+    let mut failures: Vec<String> = Vec::new();
+    let mut vo_m = json!({
+        "frames": n,
+        "tracked_fraction": if n > 0 { tracked as f64 / n as f64 } else { 0.0 },
+        "resets": resets,
+        "scale": if metric { "metric" } else { "unknown" },
+        "ate_rmse_m": null, "ate_sim3_rmse_m": null, "rpe_m_per_m": null, "drift_pct": null,
+        "sim3_scale": null,
+    });
+    let mut plot_data = None;
+    match &gt {
+        None => failures
+            .push("no ground truth: pass --groundtruth or use a sequence that has one".into()),
+        Some(g) => match score(g, &est, metric) {
+            Ok(s) => {
+                vo_m["ate_rmse_m"] = json!(s.ate_se3);
+                vo_m["ate_sim3_rmse_m"] = json!(s.ate_sim3);
+                vo_m["rpe_m_per_m"] = json!(s.rpe);
+                vo_m["drift_pct"] = json!(s.drift);
+                vo_m["sim3_scale"] = json!(s.scale);
+                vo_m["matched_poses"] = json!(s.matched);
+                plot_data = Some((g.positions(), s.aligned));
+            }
+            Err(e) => failures.push(format!("cannot score the estimate: {e:#}")),
+        },
+    }
+    let mut sorted = ms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let mean = if ms.is_empty() {
+        0.0
+    } else {
+        ms.iter().sum::<f64>() / ms.len() as f64
+    };
+    let p99 = sorted
+        .get(((sorted.len() as f64 * 0.99).ceil() as usize).saturating_sub(1))
+        .copied()
+        .unwrap_or(0.0);
+    let metrics = json!({
+        "sequence": args.sequence.display().to_string(),
+        "layout": seq.layout.name(),
+        "seed": args.seed,
+        "passed": failures.is_empty(),
+        "failures": failures,
+        "vo": vo_m,
+        "timing": { "vo_ms_per_frame_mean": mean, "vo_ms_per_frame_p99": p99 },
+    });
+    std::fs::write(
+        args.out.join("metrics.json"),
+        serde_json::to_string_pretty(&metrics)? + "\n",
+    )
+    .with_context(|| format!("cannot write {}", args.out.join("metrics.json").display()))?;
+    if let Some((g, e)) = &plot_data {
+        plot_top_down(&args.out.join("plot.png"), g, e)?;
+    }
+    Ok(VoRun {
+        estimate: est,
+        groundtruth: gt,
+        metrics,
+    })
+}
+
+struct Scores {
+    ate_se3: f64,
+    ate_sim3: f64,
+    rpe: f64,
+    drift: f64,
+    scale: f64,
+    matched: usize,
+    aligned: Vec<Vector3<f64>>,
+}
+
+fn score(gt: &Trajectory, est: &Trajectory, metric: bool) -> Result<Scores> {
+    let pairs = traj::associate(gt, est, 0.01);
+    if pairs.len() < 3 {
+        bail!(
+            "only {} estimated poses match ground-truth timestamps (within 10 ms)",
+            pairs.len()
+        );
+    }
+    let g: Vec<_> = pairs.iter().map(|&(i, _)| gt.poses[i]).collect();
+    let e: Vec<_> = pairs.iter().map(|&(_, j)| est.poses[j]).collect();
+    let gp: Vec<_> = g.iter().map(|p| p.translation.vector).collect();
+    let ep: Vec<_> = e.iter().map(|p| p.translation.vector).collect();
+    let se3 = traj::ate(&gp, &ep, Alignment::Se3)?;
+    let sim3 = traj::ate(&gp, &ep, Alignment::Sim3)?;
+    // Without a metric scale source, relative errors are only meaningful after Sim(3) scaling.
+    let scale = if metric { 1.0 } else { sim3.scale };
+    let rpe_pairs = traj::pairs_by_path(&gp, 1.0);
+    let rpe = if rpe_pairs.is_empty() {
+        f64::NAN
+    } else {
+        traj::rpe_rmse(&g, &e, &rpe_pairs, scale)?
+    };
+    let drift = traj::drift_pct(&g, &e, scale)?;
+    let aligned = if metric {
+        se3.aligned
+    } else {
+        sim3.aligned.clone()
+    };
+    Ok(Scores {
+        ate_se3: se3.rmse,
+        ate_sim3: sim3.rmse,
+        rpe,
+        drift,
+        scale: sim3.scale,
+        matched: pairs.len(),
+        aligned,
+    })
+}
+
+/// Top-down plot of the estimate (red) over ground truth (black), on the two axes along which
+/// the ground truth spreads most.
+fn plot_top_down(path: &Path, gt: &[Vector3<f64>], est: &[Vector3<f64>]) -> Result<()> {
+    use plotters::prelude::*;
+    let mut ext = [0.0f64; 3];
+    for (k, e) in ext.iter_mut().enumerate() {
+        let lo = gt.iter().map(|p| p[k]).fold(f64::MAX, f64::min);
+        let hi = gt.iter().map(|p| p[k]).fold(f64::MIN, f64::max);
+        *e = hi - lo;
+    }
+    let mut axes = [0usize, 1, 2];
+    axes.sort_by(|a, b| ext[*b].total_cmp(&ext[*a]));
+    let (ax, ay) = (axes[0].min(axes[1]), axes[0].max(axes[1]));
+    let all: Vec<(f64, f64)> = gt.iter().chain(est).map(|p| (p[ax], p[ay])).collect();
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in &all {
+        (x0, x1, y0, y1) = (x0.min(*x), x1.max(*x), y0.min(*y), y1.max(*y));
+    }
+    let span = (x1 - x0).max(y1 - y0).max(1e-3) * 1.1;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let size = 800i32;
+    let to_px = |x: f64, y: f64| -> (i32, i32) {
+        (
+            ((x - cx) / span * size as f64 + size as f64 / 2.0) as i32,
+            (size as f64 / 2.0 - (y - cy) / span * size as f64) as i32,
+        )
+    };
+    let root = BitMapBackend::new(path, (size as u32, size as u32)).into_drawing_area();
+    root.fill(&WHITE)
+        .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    let draw = |pts: &[Vector3<f64>], color: RGBColor| -> Result<()> {
+        let line: Vec<(i32, i32)> = pts.iter().map(|p| to_px(p[ax], p[ay])).collect();
+        root.draw(&PathElement::new(line, color.stroke_width(2)))
+            .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+        Ok(())
+    };
+    draw(gt, BLACK)?;
+    draw(est, RED)?;
+    if let Some(p) = gt.first() {
+        let s = to_px(p[ax], p[ay]);
+        root.draw(&Circle::new(s, 6, BLUE.filled()))
+            .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    }
+    // Text needs a system font; a plot without its caption is still a plot.
+    let caption = format!(
+        "top-down ({}{}): ground truth black, VO red, start blue",
+        ["x", "y", "z"][ax],
+        ["x", "y", "z"][ay]
+    );
+    let _ = root.draw(&Text::new(
+        caption,
+        (10, 10),
+        ("sans-serif", 18).into_font(),
+    ));
+    root.present()
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,100 @@
+//! `vobench vo` on the 51 real KITTI frames of ../shared/data/kitti-snippet: reads the KITTI
+//! layout, writes the four outputs, and stays within a measured Sim(3) ATE bound.
+
+use std::path::PathBuf;
+
+use vobench::cmd::vo::{VoArgs, evaluate};
+
+pub fn kitti_dir() -> PathBuf {
+    let d = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/kitti-snippet"
+    ));
+    assert!(
+        d.join("image_0").is_dir() && d.join("poses.txt").is_file(),
+        "the KITTI snippet is missing: expected {} with image_0/, calib.txt, times.txt, poses.txt \
+         (see its README; it lives outside the repository because of its licence)",
+        d.display()
+    );
+    d
+}
+
+#[test]
+fn vo_on_kitti_snippet_writes_outputs_and_meets_the_sim3_ate_bound() {
+    let out = tempfile::tempdir().unwrap();
+    let args = VoArgs {
+        sequence: kitti_dir(),
+        groundtruth: None,
+        out: out.path().to_path_buf(),
+        seed: 0,
+        max_frames: None,
+    };
+    let run = evaluate(&args).unwrap();
+    for f in ["vo.tum", "gt.tum", "metrics.json", "plot.png"] {
+        assert!(out.path().join(f).is_file(), "{f} missing");
+    }
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("metrics.json")).unwrap())
+            .unwrap();
+    assert_eq!(m, run.metrics);
+    let vo = &m["vo"];
+    for k in [
+        "ate_rmse_m",
+        "ate_sim3_rmse_m",
+        "rpe_m_per_m",
+        "drift_pct",
+        "frames",
+        "tracked_fraction",
+        "resets",
+    ] {
+        assert!(
+            vo[k].is_number(),
+            "vo.{k} missing or not a number: {}",
+            vo[k]
+        );
+    }
+    for k in ["vo_ms_per_frame_mean", "vo_ms_per_frame_p99"] {
+        assert!(m["timing"][k].is_number(), "timing.{k} missing");
+    }
+    assert_eq!(vo["frames"], 51);
+    assert_eq!(vo["scale"], "unknown");
+    assert_eq!(m["passed"], true);
+    let ate = vo["ate_sim3_rmse_m"].as_f64().unwrap();
+    let tracked = vo["tracked_fraction"].as_f64().unwrap();
+    // Measured with seed 0: 38 of 51 frames tracked (the car turns 2.5°/frame, so the
+    // rotation-compensated parallax needed to initialise takes 13 frames to build), Sim(3)
+    // ATE 0.20 m over the 39 m driven while tracking. Bound: 1 % of that path, 0.39 m — about
+    // twice the measured error, tight enough to catch a broken frontend or geometry (an
+    // untracked or scale-drifting run scores metres).
+    assert!(tracked >= 0.7, "tracked fraction {tracked}");
+    assert!(ate < 0.39, "Sim(3) ATE {ate} m exceeds the 0.39 m bound");
+    // Determinism: the same seed gives byte-identical trajectory and non-timing metrics.
+    let out2 = tempfile::tempdir().unwrap();
+    let run2 = evaluate(&VoArgs {
+        out: out2.path().to_path_buf(),
+        ..args
+    })
+    .unwrap();
+    assert_eq!(
+        std::fs::read(out.path().join("vo.tum")).unwrap(),
+        std::fs::read(out2.path().join("vo.tum")).unwrap()
+    );
+    assert_eq!(run.metrics["vo"], run2.metrics["vo"]);
+}
+
+#[test]
+fn vo_rejects_a_directory_that_is_no_sequence() {
+    let d = tempfile::tempdir().unwrap();
+    let args = VoArgs {
+        sequence: d.path().to_path_buf(),
+        groundtruth: None,
+        out: d.path().join("out"),
+        seed: 0,
+        max_frames: None,
+    };
+    let e = format!("{:#}", evaluate(&args).unwrap_err());
+    assert!(
+        e.contains("not a known sequence layout") && e.contains("KITTI"),
+        "{e}"
+    );
+}
