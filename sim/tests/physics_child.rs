@@ -84,20 +84,41 @@ fn a_missing_interpreter_says_how_to_get_one() {
     assert!(find_python().is_ok(), "the venv this test suite runs with");
 }
 
-#[test]
-fn a_hung_child_is_killed_and_reported_with_its_stderr() {
-    // A stand-in "interpreter" that says something and then never answers.
-    let dir = std::env::temp_dir().join(format!("vobench-hang-{}", std::process::id()));
+/// An executable shell script in a fresh temp folder, standing in for the interpreter.
+fn fake_python(name: &str, body: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("vobench-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let script = dir.join("python");
     let mut f = std::fs::File::create(&script).unwrap();
-    writeln!(
-        f,
-        "#!/bin/sh\necho \"loading the model, slowly\" >&2\nexec sleep 30"
-    )
-    .unwrap();
+    writeln!(f, "#!/bin/sh\n{body}").unwrap();
     drop(f);
     std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    (dir, script)
+}
+
+#[test]
+fn a_python_without_mujoco_says_to_run_the_setup_script() {
+    // The venv's interpreter with its site-packages switched off (-S): no numpy, no MuJoCo.
+    let venv = find_python().unwrap();
+    let (dir, script) = fake_python("nomujoco", &format!("exec {} -S \"$@\"", venv.display()));
+    let opts = ChildOptions {
+        python: Some(script),
+        ..ChildOptions::default()
+    };
+    let err = PhysicsClient::start("<mujoco/>", &opts).unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("No module named"), "{msg}");
+    assert!(msg.contains("run ci/setup.sh"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_hung_child_is_killed_and_reported_with_its_stderr() {
+    // A stand-in "interpreter" that says something and then never answers.
+    let (dir, script) = fake_python(
+        "hang",
+        "echo \"loading the model, slowly\" >&2\nexec sleep 30",
+    );
     let opts = ChildOptions {
         python: Some(script),
         handshake_timeout: Duration::from_millis(500),
