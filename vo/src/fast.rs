@@ -54,6 +54,12 @@ impl Default for FastParams {
 /// Whether pixel (x, y) is a FAST-9 corner. Caller keeps (x, y) ≥ 3 px inside the image.
 #[inline]
 pub fn is_fast9(img: &GrayImage, x: usize, y: usize, t: u8) -> bool {
+    fast9_score(img, x, y, t).is_some()
+}
+
+/// FAST-9 test with a cheap strength: the summed contrast beyond the threshold over the circle.
+#[inline]
+pub fn fast9_score(img: &GrayImage, x: usize, y: usize, t: u8) -> Option<u32> {
     let w = img.width as isize;
     let base = (y * img.width + x) as isize;
     let d = &img.data;
@@ -66,16 +72,18 @@ pub fn is_fast9(img: &GrayImage, x: usize, y: usize, t: u8) -> bool {
     let nb = (a > hi) as u8 + (b > hi) as u8 + (e > hi) as u8 + (f > hi) as u8;
     let nd = (a < lo) as u8 + (b < lo) as u8 + (e < lo) as u8 + (f < lo) as u8;
     if nb < 2 && nd < 2 {
-        return false;
+        return None;
     }
     let mut bright = 0u32;
     let mut dark = 0u32;
+    let mut score = 0u32;
     for k in 0..16 {
         let v = px(k);
         bright |= ((v > hi) as u32) << k;
         dark |= ((v < lo) as u32) << k;
+        score += ((v - c).abs() - t as i16).max(0) as u32;
     }
-    has_run9(bright) || has_run9(dark)
+    (has_run9(bright) || has_run9(dark)).then_some(score)
 }
 
 #[inline]
@@ -179,20 +187,32 @@ pub fn detect_in_free_cells(
             let x1 = ((cx + 1) * grid.cell).min(img.width - b);
             let y0 = (cy * grid.cell).max(b);
             let y1 = ((cy + 1) * grid.cell).min(img.height - b);
-            let mut best: Option<Corner> = None;
+            // The three strongest FAST corners of the cell; the Shi–Tomasi score (the costly
+            // part) is computed for those only.
+            let mut top: [(u32, usize, usize); 3] = [(0, 0, 0); 3];
             for y in y0..y1 {
                 for x in x0..x1 {
-                    if !is_fast9(img, x, y, p.threshold) {
+                    let Some(f) = fast9_score(img, x, y, p.threshold) else {
                         continue;
+                    };
+                    if f > top[2].0 {
+                        top[2] = (f, x, y);
+                        top.sort_unstable_by_key(|c| std::cmp::Reverse(c.0));
                     }
-                    let s = shi_tomasi(img, x, y);
-                    if s >= p.min_eig && best.is_none_or(|c| s > c.score) {
-                        best = Some(Corner {
-                            x: x as f32,
-                            y: y as f32,
-                            score: s,
-                        });
-                    }
+                }
+            }
+            let mut best: Option<Corner> = None;
+            for &(f, x, y) in &top {
+                if f == 0 {
+                    continue;
+                }
+                let s = shi_tomasi(img, x, y);
+                if s >= p.min_eig && best.is_none_or(|c| s > c.score) {
+                    best = Some(Corner {
+                        x: x as f32,
+                        y: y as f32,
+                        score: s,
+                    });
                 }
             }
             if let Some(c) = best {

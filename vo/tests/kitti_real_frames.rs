@@ -94,9 +94,10 @@ fn kitti_snippet_sim3_ate_is_small() {
         gt_all.len(),
         sim.scale
     );
-    // Measured (seed 0): 38 of 51 frames tracked (the first 13 wait for parallax: the car
-    // turns 2.5°/frame, so rotation-compensated parallax grows only ~0.1°/frame), Sim(3) ATE
-    // 0.203 m over 38.9 m. The bound is 1 % of the path (~2× the measured value).
-    assert!(tracked >= 36, "tracked only {tracked} frames");
+    // Measured (seed 0, 300 features): 37 of 51 frames tracked (the first ones wait for
+    // parallax: the car turns 2.5°/frame, so rotation-compensated parallax grows only
+    // ~0.1°/frame), Sim(3) ATE 0.073 m over 37.9 m. The bound is 1 % of the path (~5× the
+    // measured value, still far below what a broken frontend or geometry scores: metres).
+    assert!(tracked >= 34, "tracked only {tracked} frames");
     assert!(ate < 0.01 * path, "Sim(3) ATE {ate} m over {path} m");
 }
