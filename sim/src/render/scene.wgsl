@@ -1,0 +1,213 @@
+// The camera image of an indoor scene: Lambert surfaces under ambient, point and spot
+// lights, then the sensor (gain, saturation, read + shot noise).
+//
+// Two paths share this file:
+// - direct: one pass straight into the R8 gray target (no distortion, no motion blur);
+// - accumulate + post: sub-frames summed into an Rgba16Float target (rgb radiance, alpha
+//   depth; a depth pre-pass per sub-frame, so only the visible surface adds), then a
+//   full-screen pass that applies Brown–Conrady distortion and the sensor.
+
+const MAX_LIGHTS: u32 = 16u;
+
+struct Light {
+    pos_range: vec4f,   // xyz position (world), range
+    color: vec4f,       // rgb × intensity × run-time scale, kind (0 point, 1 spot)
+    dir_cos: vec4f,     // spot direction (unit), cos of the cone half-angle
+    cos_inner: vec4f,   // cos where the cone starts to fade
+};
+
+struct Frame {
+    ambient: vec4f,       // rgb × intensity × scale, light count
+    sensor: vec4f,        // gain × 255, read sigma, shot factor, noise on (1) / off (0)
+    seed: vec4u,          // noise seed words
+    lights: array<Light, MAX_LIGHTS>,
+};
+
+struct View {
+    view_proj: mat4x4f,
+    view: mat4x4f,        // world → camera (x right, y down, z forward)
+    weight: vec4f,        // sub-frame weight
+};
+
+struct Draw {
+    tint: vec4f,
+    inv_period: vec4f,    // 1 / tile size in metres (u, v)
+};
+
+@group(0) @binding(0) var<uniform> frame: Frame;
+@group(0) @binding(1) var tex_sampler: sampler;
+@group(1) @binding(0) var albedo_tex: texture_2d<f32>;
+@group(2) @binding(0) var<uniform> draw: Draw;
+@group(3) @binding(0) var<uniform> view: View;
+
+struct VsIn {
+    @location(0) pos: vec3f,
+    @location(1) normal: vec3f,
+    @location(2) uv: vec2f,
+};
+
+struct VsOut {
+    // Invariant: the depth pre-pass and the accumulating pass must agree to the bit.
+    @builtin(position) @invariant clip: vec4f,
+    @location(0) world: vec3f,
+    @location(1) normal: vec3f,
+    @location(2) uv: vec2f,
+    @location(3) depth: f32,
+};
+
+@vertex
+fn vs_main(v: VsIn) -> VsOut {
+    var o: VsOut;
+    let p = vec4f(v.pos, 1.0);
+    o.clip = view.view_proj * p;
+    o.world = v.pos;
+    o.normal = v.normal;
+    o.uv = v.uv * draw.inv_period.xy;
+    o.depth = (view.view * p).z;
+    return o;
+}
+
+// Linear radiance of a surface point (albedo × irradiance).
+fn shade(i: VsOut) -> vec3f {
+    let n = normalize(i.normal);
+    var e = frame.ambient.rgb;
+    let count = min(u32(frame.ambient.w), MAX_LIGHTS);
+    for (var k = 0u; k < count; k++) {
+        let l = frame.lights[k];
+        let to_light = l.pos_range.xyz - i.world;
+        let d2 = max(dot(to_light, to_light), 1e-4);
+        let d = sqrt(d2);
+        let dir = to_light / d;
+        let ndl = max(dot(n, dir), 0.0);
+        // Inverse-square, windowed smoothly to zero at the range.
+        let x = d / l.pos_range.w;
+        let window = clamp(1.0 - x * x * x * x, 0.0, 1.0);
+        var a = ndl * window * window / d2;
+        if l.color.w > 0.5 {
+            a *= smoothstep(l.dir_cos.w, l.cos_inner.x, dot(-dir, l.dir_cos.xyz));
+        }
+        e += l.color.rgb * a;
+    }
+    let albedo = textureSample(albedo_tex, tex_sampler, i.uv).rgb * draw.tint.rgb;
+    return albedo * e;
+}
+
+fn luma(c: vec3f) -> f32 {
+    return dot(c, vec3f(0.2126, 0.7152, 0.0722));
+}
+
+// PCG-style 3D hash (Jarzynski & Olano 2020): well mixed, integer-exact, deterministic.
+fn pcg3d(v0: vec3u) -> vec3u {
+    var v = v0 * 1664525u + 1013904223u;
+    v.x += v.y * v.z; v.y += v.z * v.x; v.z += v.x * v.y;
+    v ^= v >> vec3u(16u);
+    v.x += v.y * v.z; v.y += v.z * v.x; v.z += v.x * v.y;
+    return v;
+}
+
+// One standard normal sample per pixel per frame (Box–Muller).
+fn gauss(pix: vec2u) -> f32 {
+    let h = pcg3d(vec3u(pix.x ^ frame.seed.y, pix.y ^ frame.seed.z, frame.seed.x));
+    let u1 = (f32(h.x >> 8u) + 0.5) * (1.0 / 16777216.0);
+    let u2 = f32(h.y >> 8u) * (1.0 / 16777216.0);
+    return sqrt(-2.0 * log(u1)) * cos(6.2831853 * u2);
+}
+
+// The sensor: level = radiance × gain × 255, plus noise, rounded and saturated, as unorm.
+fn sensor(radiance: f32, pix: vec2u) -> f32 {
+    var level = radiance * frame.sensor.x;
+    if frame.sensor.w > 0.5 {
+        let s = max(level, 0.0);
+        let sigma = sqrt(frame.sensor.y * frame.sensor.y + frame.sensor.z * min(s, 255.0));
+        level += sigma * gauss(pix);
+    }
+    return clamp(round(level), 0.0, 255.0) / 255.0;
+}
+
+@fragment
+fn fs_gray(i: VsOut) -> @location(0) f32 {
+    return sensor(luma(shade(i)), vec2u(i.clip.xy));
+}
+
+struct AuxOut {
+    @location(0) gray: f32,
+    @location(1) rgb: vec4f,
+    @location(2) depth: f32,
+};
+
+@fragment
+fn fs_gray_aux(i: VsOut) -> AuxOut {
+    let c = shade(i);
+    var o: AuxOut;
+    o.gray = sensor(luma(c), vec2u(i.clip.xy));
+    o.rgb = vec4f(clamp(c * frame.sensor.x / 255.0, vec3f(0.0), vec3f(1.0)), 1.0);
+    o.depth = i.depth;
+    return o;
+}
+
+// Depth pre-pass of a sub-frame: colour writes are masked off.
+@fragment
+fn fs_depth_only() -> @location(0) vec4f {
+    return vec4f(0.0);
+}
+
+// Adds the visible surface only (depth test Equal after the pre-pass), weighted.
+@fragment
+fn fs_accum(i: VsOut) -> @location(0) vec4f {
+    return vec4f(shade(i), i.depth) * view.weight.x;
+}
+
+// ---- post pass: distortion and sensor over the accumulated sub-frames ----
+
+struct Post {
+    k: vec4f,        // real fx, fy, cx, cy (distorted output)
+    virt: vec4f,     // virtual pinhole fx, fy, cx, cy of the accumulated image
+    dist: vec4f,     // k1, k2, p1, p2
+    size: vec4f,     // accumulated image width, height
+};
+
+// Bindings 1..3 of group 1, so they never collide with the scene pass's albedo texture.
+@group(1) @binding(1) var accum_tex: texture_2d<f32>;
+@group(1) @binding(2) var accum_sampler: sampler;
+@group(1) @binding(3) var<uniform> post: Post;
+
+@vertex
+fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4f {
+    let x = f32(i32(i & 1u) * 4 - 1);
+    let y = f32(i32(i >> 1u) * 4 - 1);
+    return vec4f(x, y, 0.0, 1.0);
+}
+
+// Where output pixel `frag` (framebuffer coordinates) samples the undistorted image.
+fn source_uv(frag: vec2f) -> vec2f {
+    let px = frag - vec2f(0.5);                       // OpenCV pixel coordinates
+    let xd = (px - post.k.zw) / post.k.xy;
+    var x = xd;
+    for (var it = 0; it < 10; it++) {                 // undistort by fixed-point iteration
+        let r2 = dot(x, x);
+        let radial = 1.0 + post.dist.x * r2 + post.dist.y * r2 * r2;
+        let dx = 2.0 * post.dist.z * x.x * x.y + post.dist.w * (r2 + 2.0 * x.x * x.x);
+        let dy = post.dist.z * (r2 + 2.0 * x.y * x.y) + 2.0 * post.dist.w * x.x * x.y;
+        x = (xd - vec2f(dx, dy)) / radial;
+    }
+    let src = x * post.virt.xy + post.virt.zw + vec2f(0.5);
+    return src / post.size.xy;
+}
+
+@fragment
+fn fs_post(@builtin(position) frag: vec4f) -> @location(0) f32 {
+    let c = textureSampleLevel(accum_tex, accum_sampler, source_uv(frag.xy), 0.0);
+    return sensor(luma(c.rgb), vec2u(frag.xy));
+}
+
+@fragment
+fn fs_post_aux(@builtin(position) frag: vec4f) -> AuxOut {
+    let uv = source_uv(frag.xy);
+    let c = textureSampleLevel(accum_tex, accum_sampler, uv, 0.0);
+    let texel = vec2i(clamp(floor(uv * post.size.xy), vec2f(0.0), post.size.xy - vec2f(1.0)));
+    var o: AuxOut;
+    o.gray = sensor(luma(c.rgb), vec2u(frag.xy));
+    o.rgb = vec4f(clamp(c.rgb * frame.sensor.x / 255.0, vec3f(0.0), vec3f(1.0)), 1.0);
+    o.depth = textureLoad(accum_tex, texel, 0).a;
+    return o;
+}
