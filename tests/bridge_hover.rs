@@ -1,0 +1,105 @@
+//! The stand-in flies the default scene on the real MuJoCo physics (JSON SITL backend on
+//! loopback) with ground truth as its external nav, driven by the bridge over MAVLink: take
+//! off to the scene's 1.2 m and hold. The backend holds each answer until the bench has sent
+//! that step's MAVLink, so the run is lockstep.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use bridge::{BlockingBridge, BridgeConfig, CopterMode, NavEstimate};
+use sim::frames;
+use sim::physics::{PhysicsOptions, Quad};
+use sim::sensors::Sensors;
+use sim::sitl_json::SitlJsonBackend;
+use sim::standin::{self, StandinConfig};
+
+#[test]
+fn standin_takes_off_to_1_2_m_and_holds_on_truth_nav() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office_hover.toml");
+    let scene = scenes::load_file(std::path::Path::new(path)).unwrap();
+    let quad = Quad::for_scenario(&scene, &PhysicsOptions::default()).unwrap();
+    let home = quad.start().position;
+    let sensors = Sensors::for_scenario(&scene, 1);
+    let mut backend = SitlJsonBackend::bind("127.0.0.1:0", quad, sensors).unwrap();
+    let mut cfg = StandinConfig::instance(0);
+    cfg.mavlink_addr = "127.0.0.1:0".parse().unwrap();
+    cfg.physics_addr = backend.local_addr().unwrap();
+    let fc = standin::spawn(cfg).unwrap();
+    let b = BlockingBridge::connect(&format!("tcpout:{}", fc.mavlink_addr), BridgeConfig::default()).unwrap();
+
+    let now = Arc::new(AtomicU64::new(0));
+    let airborne_at = Arc::new(AtomicU64::new(u64::MAX));
+    let done = Arc::new(AtomicBool::new(false));
+    let mission = {
+        let (b, now, airborne_at, done) = (b.clone(), now.clone(), airborne_at.clone(), done.clone());
+        std::thread::spawn(move || -> Result<(), String> {
+            let r = (|| {
+                for (k, v) in [
+                    ("VISO_TYPE", 1.0),
+                    ("EK3_SRC1_POSXY", 6.0),
+                    ("EK3_SRC1_VELXY", 6.0),
+                    ("EK3_SRC1_POSZ", 6.0),
+                    ("EK3_SRC1_VELZ", 6.0),
+                    ("EK3_SRC1_YAW", 6.0),
+                    ("GPS1_TYPE", 0.0),
+                ] {
+                    b.set_param(k, v)?;
+                }
+                b.set_origin(51.5, -0.125, 20.0)?;
+                while now.load(Ordering::SeqCst) < 2_000_000 {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                b.set_mode(CopterMode::Guided)?;
+                b.arm()?;
+                b.takeoff(1.2)?;
+                airborne_at.store(now.load(Ordering::SeqCst), Ordering::SeqCst);
+                Ok::<(), bridge::BridgeError>(())
+            })();
+            done.store(true, Ordering::SeqCst);
+            r.map_err(|e| e.to_string())
+        })
+    };
+
+    let mut next_nav = 0u64;
+    let mut hold_err2 = Vec::new();
+    let mut worst = 0.0f64;
+    loop {
+        let step = backend.step_deferred(Duration::from_secs(10)).unwrap().expect("the stand-in keeps stepping");
+        let st = step.state;
+        let t = st.t_us;
+        now.store(t, Ordering::SeqCst);
+        if t >= next_nav {
+            next_nav = t + 33_333;
+            let p = frames::enu_to_ned(st.position - home);
+            let v = frames::enu_to_ned(st.velocity);
+            let q = frames::quat_wxyz(&frames::att_enu_flu_to_ned_frd(st.attitude));
+            let est = NavEstimate::new(t, [p.x as f32, p.y as f32, p.z as f32], [v.x as f32, v.y as f32, v.z as f32], q.map(|c| c as f32));
+            b.send_nav(&est, t).unwrap();
+        }
+        b.advance(t).unwrap();
+        backend.answer().unwrap();
+        let a = airborne_at.load(Ordering::SeqCst);
+        if a != u64::MAX && t > a + 10_000_000 {
+            // Hold phase: 10 s after take-off, for 60 s. Set-point: home xy, 1.2 m up.
+            let e = st.position - home - nalgebra::Vector3::new(0.0, 0.0, 1.2);
+            hold_err2.push(e.norm_squared());
+            worst = worst.max(e.norm());
+            if t > a + 70_000_000 {
+                break;
+            }
+        }
+        if done.load(Ordering::SeqCst) && a == u64::MAX {
+            break;
+        }
+        assert!(t < 120_000_000, "mission never got airborne");
+    }
+    mission.join().unwrap().unwrap();
+    let rms = (hold_err2.iter().sum::<f64>() / hold_err2.len() as f64).sqrt();
+    println!("hold: {} samples, RMS {:.4} m, max {:.4} m", hold_err2.len(), rms, worst);
+    b.close();
+    fc.stop();
+    let _ = backend.step_deferred(Duration::from_millis(200));
+    let _ = backend.answer();
+    assert!(rms < 0.05, "hold RMS {rms:.4} m (max {worst:.4} m)");
+}
