@@ -14,25 +14,34 @@ use sim::sensors::Sensors;
 use sim::sitl_json::SitlJsonBackend;
 use sim::standin::{self, StandinConfig};
 
-#[test]
-fn standin_takes_off_to_1_2_m_and_holds_on_truth_nav() {
+fn office_hover() -> scenes::Scenario {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office_hover.toml");
-    let scene = scenes::load_file(std::path::Path::new(path)).unwrap();
-    let quad = Quad::for_scenario(&scene, &PhysicsOptions::default()).unwrap();
+    scenes::load_file(std::path::Path::new(path)).unwrap()
+}
+
+/// Fly `scene`; returns (sim time µs, distance from the set-point, m) from 10 s after take-off
+/// for 60 s.
+fn fly(scene: &scenes::Scenario) -> Vec<(u64, f64)> {
+    let quad = Quad::for_scenario(scene, &PhysicsOptions::default()).unwrap();
     let home = quad.start().position;
-    let sensors = Sensors::for_scenario(&scene, 1);
+    let sensors = Sensors::for_scenario(scene, 1);
     let mut backend = SitlJsonBackend::bind("127.0.0.1:0", quad, sensors).unwrap();
     let mut cfg = StandinConfig::instance(0);
     cfg.mavlink_addr = "127.0.0.1:0".parse().unwrap();
     cfg.physics_addr = backend.local_addr().unwrap();
     let fc = standin::spawn(cfg).unwrap();
-    let b = BlockingBridge::connect(&format!("tcpout:{}", fc.mavlink_addr), BridgeConfig::default()).unwrap();
+    let b = BlockingBridge::connect(
+        &format!("tcpout:{}", fc.mavlink_addr),
+        BridgeConfig::default(),
+    )
+    .unwrap();
 
     let now = Arc::new(AtomicU64::new(0));
     let airborne_at = Arc::new(AtomicU64::new(u64::MAX));
     let done = Arc::new(AtomicBool::new(false));
     let mission = {
-        let (b, now, airborne_at, done) = (b.clone(), now.clone(), airborne_at.clone(), done.clone());
+        let (b, now, airborne_at, done) =
+            (b.clone(), now.clone(), airborne_at.clone(), done.clone());
         std::thread::spawn(move || -> Result<(), String> {
             let r = (|| {
                 for (k, v) in [
@@ -62,10 +71,12 @@ fn standin_takes_off_to_1_2_m_and_holds_on_truth_nav() {
     };
 
     let mut next_nav = 0u64;
-    let mut hold_err2 = Vec::new();
-    let mut worst = 0.0f64;
+    let mut hold = Vec::new();
     loop {
-        let step = backend.step_deferred(Duration::from_secs(10)).unwrap().expect("the stand-in keeps stepping");
+        let step = backend
+            .step_deferred(Duration::from_secs(10))
+            .unwrap()
+            .expect("the stand-in keeps stepping");
         let st = step.state;
         let t = st.t_us;
         now.store(t, Ordering::SeqCst);
@@ -74,7 +85,12 @@ fn standin_takes_off_to_1_2_m_and_holds_on_truth_nav() {
             let p = frames::enu_to_ned(st.position - home);
             let v = frames::enu_to_ned(st.velocity);
             let q = frames::quat_wxyz(&frames::att_enu_flu_to_ned_frd(st.attitude));
-            let est = NavEstimate::new(t, [p.x as f32, p.y as f32, p.z as f32], [v.x as f32, v.y as f32, v.z as f32], q.map(|c| c as f32));
+            let est = NavEstimate::new(
+                t,
+                [p.x as f32, p.y as f32, p.z as f32],
+                [v.x as f32, v.y as f32, v.z as f32],
+                q.map(|c| c as f32),
+            );
             b.send_nav(&est, t).unwrap();
         }
         b.advance(t).unwrap();
@@ -83,8 +99,7 @@ fn standin_takes_off_to_1_2_m_and_holds_on_truth_nav() {
         if a != u64::MAX && t > a + 10_000_000 {
             // Hold phase: 10 s after take-off, for 60 s. Set-point: home xy, 1.2 m up.
             let e = st.position - home - nalgebra::Vector3::new(0.0, 0.0, 1.2);
-            hold_err2.push(e.norm_squared());
-            worst = worst.max(e.norm());
+            hold.push((t, e.norm()));
             if t > a + 70_000_000 {
                 break;
             }
@@ -95,11 +110,56 @@ fn standin_takes_off_to_1_2_m_and_holds_on_truth_nav() {
         assert!(t < 120_000_000, "mission never got airborne");
     }
     mission.join().unwrap().unwrap();
-    let rms = (hold_err2.iter().sum::<f64>() / hold_err2.len() as f64).sqrt();
-    println!("hold: {} samples, RMS {:.4} m, max {:.4} m", hold_err2.len(), rms, worst);
     b.close();
     fc.stop();
     let _ = backend.step_deferred(Duration::from_millis(200));
     let _ = backend.answer();
-    assert!(rms < 0.05, "hold RMS {rms:.4} m (max {worst:.4} m)");
+    assert!(!hold.is_empty(), "never reached the hold phase");
+    hold
+}
+
+fn rms(e: &[(u64, f64)]) -> f64 {
+    (e.iter().map(|x| x.1 * x.1).sum::<f64>() / e.len() as f64).sqrt()
+}
+
+#[test]
+fn standin_takes_off_to_1_2_m_and_holds_on_truth_nav() {
+    let hold = fly(&office_hover());
+    let (r, worst) = (rms(&hold), hold.iter().map(|x| x.1).fold(0.0, f64::max));
+    println!(
+        "hold: {} samples, RMS {r:.4} m, max {worst:.4} m",
+        hold.len()
+    );
+    assert!(r < 0.05, "hold RMS {r:.4} m (max {worst:.4} m)");
+}
+
+#[test]
+fn standin_recovers_from_a_wind_gust() {
+    let mut scene = office_hover();
+    // A 4 m/s gust from the west, rising and falling over 3 s, 30 s into the flight.
+    scene.faults.push(scenes::Fault::Gust {
+        at: 30.0,
+        duration: Some(3.0),
+        velocity: [4.0, 0.0, 0.0],
+    });
+    let hold = fly(&scene);
+    let during: Vec<_> = hold
+        .iter()
+        .filter(|x| (30_000_000..36_000_000).contains(&x.0))
+        .copied()
+        .collect();
+    let after: Vec<_> = hold.iter().filter(|x| x.0 >= 41_000_000).copied().collect();
+    let peak = during.iter().map(|x| x.1).fold(0.0, f64::max);
+    let (r_after, worst_after) = (rms(&after), after.iter().map(|x| x.1).fold(0.0, f64::max));
+    println!(
+        "gust: peak {peak:.3} m; from 8 s after it: RMS {r_after:.4} m, max {worst_after:.4} m"
+    );
+    assert!(
+        peak > 0.05,
+        "the gust should push the drone measurably (peak {peak:.3} m)"
+    );
+    assert!(
+        r_after < 0.05 && worst_after < 0.10,
+        "no recovery: RMS {r_after:.4} m, max {worst_after:.4} m"
+    );
 }
