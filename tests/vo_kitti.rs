@@ -33,10 +33,12 @@ fn vo_on_kitti_snippet_writes_outputs_and_meets_the_sim3_ate_bound() {
     for f in ["vo.tum", "gt.tum", "metrics.json", "plot.png"] {
         assert!(out.path().join(f).is_file(), "{f} missing");
     }
-    let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("metrics.json")).unwrap())
-            .unwrap();
-    assert_eq!(m, run.metrics);
+    let text = std::fs::read_to_string(out.path().join("metrics.json")).unwrap();
+    assert_eq!(
+        text,
+        serde_json::to_string_pretty(&run.metrics).unwrap() + "\n"
+    );
+    let m: serde_json::Value = serde_json::from_str(&text).unwrap();
     let vo = &m["vo"];
     for k in [
         "ate_rmse_m",
@@ -61,11 +63,12 @@ fn vo_on_kitti_snippet_writes_outputs_and_meets_the_sim3_ate_bound() {
     assert_eq!(m["passed"], true);
     let ate = vo["ate_sim3_rmse_m"].as_f64().unwrap();
     let tracked = vo["tracked_fraction"].as_f64().unwrap();
-    // Measured with seed 0: 38 of 51 frames tracked (the car turns 2.5°/frame, so the
-    // rotation-compensated parallax needed to initialise takes 13 frames to build), Sim(3)
-    // ATE 0.20 m over the 39 m driven while tracking. Bound: 1 % of that path, 0.39 m — about
-    // twice the measured error, tight enough to catch a broken frontend or geometry (an
-    // untracked or scale-drifting run scores metres).
+    // Measured with seed 0 (400 features, as `vobench vo` configures a 1241×376 camera): 44 of
+    // 51 frames tracked (the first frames wait for parallax: the car turns 2.5°/frame, so the
+    // rotation-compensated parallax needed to initialise builds slowly), Sim(3) ATE 0.30 m over
+    // the ~44 m driven while tracking. Bound: 0.39 m, under 1 % of that path and 1.3× the
+    // measured error — tight enough to catch a broken frontend or geometry (an untracked or
+    // scale-drifting run scores metres), loose enough for float differences across machines.
     assert!(tracked >= 0.7, "tracked fraction {tracked}");
     assert!(ate < 0.39, "Sim(3) ATE {ate} m exceeds the 0.39 m bound");
     // Determinism: the same seed gives byte-identical trajectory and non-timing metrics.
