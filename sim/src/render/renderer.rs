@@ -467,7 +467,9 @@ impl Renderer {
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
             mipmap_filter: wgpu::MipmapFilterMode::Linear,
-            anisotropy_clamp: 8,
+            // Anisotropic filtering is nearly free on a GPU and costs a third of the frame
+            // on lavapipe; software rasterisers get plain trilinear.
+            anisotropy_clamp: if gpu.is_software() { 1 } else { 16 },
             ..Default::default()
         });
         let upload = |t: &materials::MaterialTexture, label: &str| {
