@@ -7,6 +7,8 @@ use std::time::Duration;
 
 use tokio::sync::broadcast;
 
+use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage};
+
 use crate::control::CopterMode;
 use crate::error::BridgeError;
 use crate::link::{Bridge, BridgeConfig, NavOutcome, NavStats};
@@ -56,6 +58,12 @@ impl BlockingBridge {
                 Err(_) => return out,
             }
         }
+    }
+
+    /// Write one message now, without waiting for any answer (the bench's lockstep loop sends
+    /// a step's commands this way before it answers that step).
+    pub fn send(&self, msg: &MavMessage) -> Result<(), BridgeError> {
+        self.rt.block_on(self.inner.send(msg))
     }
 
     pub fn send_nav(&self, est: &NavEstimate, now_us: u64) -> Result<NavOutcome, BridgeError> {
@@ -109,6 +117,14 @@ impl BlockingBridge {
 
     pub fn land(&self) -> Result<(), BridgeError> {
         self.rt.block_on(self.inner.land())
+    }
+
+    pub fn command_nowait(&self, command: MavCmd, params: [f32; 7]) -> Result<(), BridgeError> {
+        self.rt.block_on(self.inner.command_nowait(command, params))
+    }
+
+    pub fn set_param_nowait(&self, name: &str, value: f32) -> Result<(), BridgeError> {
+        self.rt.block_on(self.inner.set_param_nowait(name, value))
     }
 
     pub fn close(&self) {

@@ -42,6 +42,38 @@ impl CopterMode {
 const PARAM_TOL: f32 = 1e-5;
 
 impl Bridge {
+    /// Send COMMAND_LONG once without waiting: for a bench that must act at fixed sim times
+    /// (repeatable runs) and reads the COMMAND_ACK from [`subscribe`](Bridge::subscribe).
+    pub async fn command_nowait(
+        &self,
+        command: MavCmd,
+        params: [f32; 7],
+    ) -> Result<(), BridgeError> {
+        let cfg = self.config();
+        self.send(&command_long(
+            cfg.target_system,
+            cfg.target_component,
+            command,
+            params,
+            0,
+        ))
+        .await
+    }
+
+    /// Send PARAM_SET once without waiting (the PARAM_VALUE answer arrives as an event).
+    pub async fn set_param_nowait(&self, name: &str, value: f32) -> Result<(), BridgeError> {
+        let id = param_id(name)?;
+        let cfg = self.config();
+        self.send(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: cfg.target_system,
+            target_component: cfg.target_component,
+            param_id: id.as_str().into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }))
+        .await
+    }
+
     /// Wait (wall clock) for the first event `pick` accepts.
     pub async fn wait_for<T>(
         &self,
@@ -163,20 +195,14 @@ impl Bridge {
         let mut rx = self.subscribe();
         let mut texts = Vec::new();
         for attempt in 0..cfg.attempts {
-            self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                param1: params[0],
-                param2: params[1],
-                param3: params[2],
-                param4: params[3],
-                param5: params[4],
-                param6: params[5],
-                param7: params[6],
+            let msg = command_long(
+                cfg.target_system,
+                cfg.target_component,
                 command,
-                target_system: cfg.target_system,
-                target_component: cfg.target_component,
-                confirmation: attempt.min(255) as u8,
-            }))
-            .await?;
+                params,
+                attempt.min(255) as u8,
+            );
+            self.send(&msg).await?;
             let got = self
                 .wait_for(&mut rx, cfg.ack_timeout, |e| match e {
                     Telemetry::StatusText { text, .. } => {
@@ -337,6 +363,28 @@ impl Bridge {
             after: cfg.ack_timeout * cfg.attempts,
         })
     }
+}
+
+fn command_long(
+    target_system: u8,
+    target_component: u8,
+    command: MavCmd,
+    p: [f32; 7],
+    confirmation: u8,
+) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system,
+        target_component,
+        confirmation,
+    })
 }
 
 fn param_id(name: &str) -> Result<String, BridgeError> {
