@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use bridge::{BlockingBridge, BridgeConfig, CopterMode, NavEstimate};
+use bridge::{BlockingBridge, BridgeConfig, CopterMode, NavEstimate, NavFormat};
 use sim::frames;
 use sim::physics::{PhysicsOptions, Quad};
 use sim::sensors::Sensors;
@@ -21,7 +21,7 @@ fn office_hover() -> scenes::Scenario {
 
 /// Fly `scene`; returns (sim time µs, distance from the set-point, m) from 10 s after take-off
 /// for 60 s.
-fn fly(scene: &scenes::Scenario) -> Vec<(u64, f64)> {
+fn fly(scene: &scenes::Scenario, nav_format: NavFormat) -> Vec<(u64, f64)> {
     let quad = Quad::for_scenario(scene, &PhysicsOptions::default()).unwrap();
     let home = quad.start().position;
     let sensors = Sensors::for_scenario(scene, 1);
@@ -32,7 +32,10 @@ fn fly(scene: &scenes::Scenario) -> Vec<(u64, f64)> {
     let fc = standin::spawn(cfg).unwrap();
     let b = BlockingBridge::connect(
         &format!("tcpout:{}", fc.mavlink_addr),
-        BridgeConfig::default(),
+        BridgeConfig {
+            nav_format,
+            ..Default::default()
+        },
     )
     .unwrap();
 
@@ -124,7 +127,7 @@ fn rms(e: &[(u64, f64)]) -> f64 {
 
 #[test]
 fn standin_takes_off_to_1_2_m_and_holds_on_truth_nav() {
-    let hold = fly(&office_hover());
+    let hold = fly(&office_hover(), NavFormat::VisionPosition);
     let (r, worst) = (rms(&hold), hold.iter().map(|x| x.1).fold(0.0, f64::max));
     println!(
         "hold: {} samples, RMS {r:.4} m, max {worst:.4} m",
@@ -142,7 +145,7 @@ fn standin_recovers_from_a_wind_gust() {
         duration: Some(3.0),
         velocity: [4.0, 0.0, 0.0],
     });
-    let hold = fly(&scene);
+    let hold = fly(&scene, NavFormat::VisionPosition);
     let during: Vec<_> = hold
         .iter()
         .filter(|x| (30_000_000..36_000_000).contains(&x.0))
@@ -162,4 +165,12 @@ fn standin_recovers_from_a_wind_gust() {
         r_after < 0.05 && worst_after < 0.10,
         "no recovery: RMS {r_after:.4} m, max {worst_after:.4} m"
     );
+}
+
+#[test]
+fn standin_holds_on_truth_nav_sent_as_odometry() {
+    let hold = fly(&office_hover(), NavFormat::Odometry);
+    let (r, worst) = (rms(&hold), hold.iter().map(|x| x.1).fold(0.0, f64::max));
+    println!("odometry hold: RMS {r:.4} m, max {worst:.4} m");
+    assert!(r < 0.05, "hold RMS {r:.4} m (max {worst:.4} m)");
 }
