@@ -28,6 +28,7 @@ fn vo_on_kitti_snippet_writes_outputs_and_meets_the_sim3_ate_bound() {
         out: out.path().to_path_buf(),
         seed: 0,
         max_frames: None,
+        calib: None,
     };
     let run = evaluate(&args).unwrap();
     for f in ["vo.tum", "gt.tum", "metrics.json", "plot.png"] {
@@ -94,10 +95,53 @@ fn vo_rejects_a_directory_that_is_no_sequence() {
         out: d.path().join("out"),
         seed: 0,
         max_frames: None,
+        calib: None,
     };
     let e = format!("{:#}", evaluate(&args).unwrap_err());
     assert!(
         e.contains("not a known sequence layout") && e.contains("KITTI"),
         "{e}"
     );
+}
+
+#[test]
+fn vo_on_a_video_of_the_snippet_matches_the_image_directory() {
+    let dir = kitti_dir();
+    let tmp = tempfile::tempdir().unwrap();
+    let video = tmp.path().join("snippet.mkv");
+    // Lossless (FFV1) so that the decoded frames are the PNGs, bit for bit.
+    let st = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-framerate", "10", "-i"])
+        .arg(dir.join("image_0/%06d.png"))
+        .args(["-c:v", "ffv1", "-pix_fmt", "gray"])
+        .arg(&video)
+        .status()
+        .expect(
+            "ffmpeg (Debian package `ffmpeg`, installed by ci/setup.sh) is needed for this test",
+        );
+    assert!(st.success(), "ffmpeg could not encode the snippet");
+    let base = VoArgs {
+        sequence: video.clone(),
+        groundtruth: Some(dir.join("poses.txt")),
+        out: tmp.path().join("video"),
+        seed: 0,
+        max_frames: None,
+        calib: None,
+    };
+    let e = format!("{:#}", evaluate(&base).unwrap_err());
+    assert!(e.contains("--calib"), "{e}");
+    let from_video = evaluate(&VoArgs {
+        calib: Some(dir.join("calib.txt")),
+        ..base.clone()
+    })
+    .unwrap();
+    let from_dir = evaluate(&VoArgs {
+        sequence: dir.clone(),
+        groundtruth: None,
+        out: tmp.path().join("dir"),
+        ..base
+    })
+    .unwrap();
+    assert_eq!(from_video.metrics["layout"], "video");
+    assert_eq!(from_video.metrics["vo"], from_dir.metrics["vo"]);
 }

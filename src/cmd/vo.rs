@@ -16,8 +16,11 @@ use crate::traj::{self, Alignment, Trajectory};
 #[derive(clap::Args, Debug, Clone)]
 pub struct VoArgs {
     /// Sequence directory: EuRoC (`[mav0/]cam0/data/`), TUM RGB-D (`rgb.txt`) or KITTI odometry
-    /// (`image_0/` + `calib.txt`).
+    /// (`image_0/` + `calib.txt`); or a video file (decoded by `ffmpeg`, needs `--calib`).
     pub sequence: PathBuf,
+    /// Camera of a video: KITTI `calib.txt` (`P0:`) or `fx fy cx cy [k1 k2 p1 p2 k3]`.
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
     /// Ground truth to score against instead of the sequence's own: TUM (8 columns) or KITTI
     /// poses (12 columns, timed by the sequence's frames).
     #[arg(long)]
@@ -68,49 +71,102 @@ fn fmt(v: &serde_json::Value) -> String {
 
 /// Runs the VO on the sequence and writes the outputs; returns them.
 pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
-    let seq = dataset::open(&args.sequence)?;
+    enum Source {
+        Dir(dataset::Sequence),
+        Video(dataset::video::VideoFrames),
+    }
+    let (mut source, camera, body_from_camera, layout) = if args.sequence.is_file() {
+        let calib = args.calib.as_ref().with_context(|| {
+            format!(
+                "{} is a video: pass --calib FILE with its camera",
+                args.sequence.display()
+            )
+        })?;
+        let v = dataset::video::VideoFrames::open(&args.sequence)?;
+        let cam = dataset::video::read_calib(calib, v.width, v.height)?;
+        (
+            Source::Video(v),
+            cam,
+            nalgebra::Isometry3::identity(),
+            "video",
+        )
+    } else {
+        let seq = dataset::open(&args.sequence)?;
+        let (c, b, l) = (seq.camera, seq.body_from_camera, seq.layout.name());
+        (Source::Dir(seq), c, b, l)
+    };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let stamps: Vec<f64> = seq.frames.iter().map(|f| f.t_us as f64 * 1e-6).collect();
-    let gt = match &args.groundtruth {
-        Some(p) => Some(dataset::read_groundtruth(p, &stamps)?),
-        None => seq.groundtruth.clone(),
-    };
-    let mut cfg = VoConfig::new(seq.camera);
-    cfg.body_from_camera = seq.body_from_camera;
+    let mut cfg = VoConfig::new(camera);
+    cfg.body_from_camera = body_from_camera;
     cfg.seed = args.seed;
     // Keep about one feature per 1000 px² and 200–400 features in all.
-    let area = (seq.camera.width * seq.camera.height) as f64;
+    let area = (camera.width * camera.height) as f64;
     cfg.max_features = ((area / 1000.0) as usize).clamp(200, 400);
     cfg.cell_size = ((area / cfg.max_features as f64).sqrt() * 0.9) as usize;
     let mut vo = Vo::new(cfg).context("VO configuration")?;
 
-    let n = args.max_frames.unwrap_or(usize::MAX).min(seq.frames.len());
+    let max = args.max_frames.unwrap_or(usize::MAX);
     let mut est = Trajectory::default();
-    let mut ms = Vec::with_capacity(n);
+    let mut ms = Vec::new();
+    let mut stamps = Vec::new();
     let (mut tracked, mut resets, mut metric) = (0usize, 0u32, false);
-    for f in &seq.frames[..n] {
-        let img = dataset::load_gray(&f.path)?;
-        let (w, h) = (img.width() as usize, img.height() as usize);
-        let view = ImageView::new(img.as_raw(), w, h, w)?;
+    let mut buf: Vec<u8> = Vec::new();
+    let mut n = 0usize;
+    while n < max {
+        let (t_us, what) = match &mut source {
+            Source::Dir(seq) => {
+                let Some(f) = seq.frames.get(n) else { break };
+                let img = dataset::load_gray(&f.path)?;
+                if (img.width() as usize, img.height() as usize) != (camera.width, camera.height) {
+                    bail!(
+                        "{} is {}x{}, but the sequence's camera is {}x{}",
+                        f.path.display(),
+                        img.width(),
+                        img.height(),
+                        camera.width,
+                        camera.height
+                    );
+                }
+                buf = img.into_raw();
+                (f.t_us, f.path.display().to_string())
+            }
+            Source::Video(v) => {
+                if !v.next_frame(&mut buf)? {
+                    break;
+                }
+                (
+                    (n as f64 / v.fps * 1e6).round() as u64,
+                    format!("frame {n} of {}", args.sequence.display()),
+                )
+            }
+        };
+        let view = ImageView::new(&buf, camera.width, camera.height, camera.width)?;
         let t0 = Instant::now();
         let e = vo
             .process(&FrameInput {
-                t_us: f.t_us,
+                t_us,
                 image: view,
                 range_m: None,
                 imu: &[],
             })
-            .with_context(|| format!("VO failed on {}", f.path.display()))?;
+            .with_context(|| format!("VO failed on {what}"))?;
         ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        stamps.push(t_us as f64 * 1e-6);
         resets = e.reset_counter;
         metric = matches!(e.scale, ScaleStatus::Metric { .. });
         // Only poses the VO claims (quality > 0) go into the trajectory, as evo expects.
         if e.quality > 0 {
             tracked += 1;
-            est.push(f.t_us as f64 * 1e-6, e.pose);
+            est.push(t_us as f64 * 1e-6, e.pose);
         }
+        n += 1;
     }
+    let gt = match (&args.groundtruth, &source) {
+        (Some(p), _) => Some(dataset::read_groundtruth(p, &stamps)?),
+        (None, Source::Dir(seq)) => seq.groundtruth.clone(),
+        (None, Source::Video(_)) => None,
+    };
     est.write_tum(&args.out.join("vo.tum"))?;
     if let Some(g) = &gt {
         g.write_tum(&args.out.join("gt.tum"))?;
@@ -155,7 +211,7 @@ pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
         .unwrap_or(0.0);
     let metrics = json!({
         "sequence": args.sequence.display().to_string(),
-        "layout": seq.layout.name(),
+        "layout": layout,
         "seed": args.seed,
         "passed": failures.is_empty(),
         "failures": failures,

@@ -5,6 +5,7 @@
 pub mod euroc;
 pub mod kitti;
 pub mod tum;
+pub mod video;
 
 use std::path::{Path, PathBuf};
 
