@@ -14,7 +14,9 @@ use sim::sitl_json::SitlJsonBackend;
 use sim::standin::{self, StandinConfig};
 
 struct Run {
-    /// (t µs, true position ENU bits) every 10 ms.
+    /// Distance of the truth from the set-point (home + 1.2 m up), same grid, from 8 s on.
+    hold: Vec<f64>,
+    /// (t µs, true position ENU bits) on a fixed sim-time grid.
     track: Vec<(u64, [u64; 3])>,
     texts: Vec<String>,
     armed_at_end: bool,
@@ -23,6 +25,16 @@ struct Run {
 
 #[allow(deprecated)]
 fn run(duration_s: f64, nav_until_s: Option<f64>) -> Run {
+    run_with(duration_s, nav_until_s, BridgeConfig::default(), 10.0)
+}
+
+#[allow(deprecated)]
+fn run_with(
+    duration_s: f64,
+    nav_until_s: Option<f64>,
+    bcfg: BridgeConfig,
+    viso_delay_ms: f32,
+) -> Run {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office_hover.toml");
     let scene = scenes::load_file(std::path::Path::new(path)).unwrap();
     let quad = Quad::for_scenario(&scene, &PhysicsOptions::default()).unwrap();
@@ -49,6 +61,7 @@ fn run(duration_s: f64, nav_until_s: Option<f64>) -> Run {
         ("EK3_SRC1_VELZ", 6.0),
         ("EK3_SRC1_YAW", 6.0),
         ("GPS1_TYPE", 0.0),
+        ("VISO_DELAY_MS", viso_delay_ms),
     ];
     let mut done = [false; 4];
     let mut next_nav = 0;
@@ -56,6 +69,7 @@ fn run(duration_s: f64, nav_until_s: Option<f64>) -> Run {
     let mut texts = Vec::new();
     let mut armed = false;
     let mut last = home;
+    let mut hold = Vec::new();
     loop {
         let st = backend
             .step_deferred(Duration::from_secs(10))
@@ -131,6 +145,9 @@ fn run(duration_s: f64, nav_until_s: Option<f64>) -> Run {
                     st.position.z.to_bits(),
                 ],
             ));
+            if t >= 8_000_000 {
+                hold.push((st.position - home - nalgebra::Vector3::new(0.0, 0.0, 1.2)).norm());
+            }
         }
         last = st.position;
     }
@@ -148,6 +165,7 @@ fn run(duration_s: f64, nav_until_s: Option<f64>) -> Run {
     let _ = backend.step_deferred(Duration::from_millis(200));
     let _ = backend.answer();
     Run {
+        hold,
         track,
         texts,
         armed_at_end: armed,
@@ -194,4 +212,47 @@ fn losing_external_nav_in_flight_levels_lands_and_says_so() {
         "not on the floor: {:.2} m",
         r.final_height
     );
+}
+
+#[test]
+fn the_standin_holds_through_a_late_lossy_link() {
+    // 60 ms ± 20 ms latency and 20 % loss on the whole nav stream (seeded), VISO_DELAY_MS
+    // set to the mean delay as an integrator would.
+    use bridge::{FaultKind, FaultWindow, LinkFaults};
+    let faults = LinkFaults::new(
+        7,
+        0.0,
+        vec![
+            FaultWindow {
+                start_us: 0,
+                end_us: None,
+                kind: FaultKind::Latency {
+                    latency_s: 0.06,
+                    jitter_s: 0.02,
+                },
+            },
+            FaultWindow {
+                start_us: 0,
+                end_us: None,
+                kind: FaultKind::Loss { probability: 0.2 },
+            },
+        ],
+    );
+    let r = run_with(
+        30.0,
+        None,
+        BridgeConfig {
+            faults,
+            ..Default::default()
+        },
+        60.0,
+    );
+    let rms = (r.hold.iter().map(|e| e * e).sum::<f64>() / r.hold.len() as f64).sqrt();
+    let worst = r.hold.iter().cloned().fold(0.0, f64::max);
+    println!(
+        "lossy late link: hold RMS {rms:.4} m, max {worst:.4} m over {} samples",
+        r.hold.len()
+    );
+    assert!(r.final_height > 1.0);
+    assert!(rms < 0.05, "hold RMS {rms:.4} m (max {worst:.4} m)");
 }

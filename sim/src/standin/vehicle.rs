@@ -212,7 +212,7 @@ impl Vehicle {
         }
         self.check_failsafe();
         self.fly(st, dt);
-        self.telemetry();
+        self.telemetry(st.gyro_frd);
         self.mav.flush();
     }
 
@@ -649,7 +649,7 @@ impl Vehicle {
         }
     }
 
-    fn telemetry(&mut self) {
+    fn telemetry(&mut self, gyro: Vector3<f64>) {
         let t = self.now_us;
         if t >= self.next_hb_us {
             self.next_hb_us = t + 1_000_000;
@@ -694,9 +694,9 @@ impl Vehicle {
                 roll: r as f32,
                 pitch: pi as f32,
                 yaw: y as f32,
-                rollspeed: 0.0,
-                pitchspeed: 0.0,
-                yawspeed: 0.0,
+                rollspeed: gyro.x as f32,
+                pitchspeed: gyro.y as f32,
+                yawspeed: gyro.z as f32,
             }));
         }
         if t >= self.next_ekf_us {
