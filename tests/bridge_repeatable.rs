@@ -14,6 +14,7 @@ use sim::sitl_json::SitlJsonBackend;
 use sim::standin::{self, StandinConfig};
 
 struct Run {
+    nav: bridge::NavStats,
     /// Distance of the truth from the set-point (home + 1.2 m up), same grid, from 8 s on.
     hold: Vec<f64>,
     /// (t µs, true position ENU bits) on a fixed sim-time grid.
@@ -46,11 +47,7 @@ fn run_with(
     cfg.physics_addr = backend.local_addr().unwrap();
     cfg.seed = 1;
     let fc = standin::spawn(cfg).unwrap();
-    let b = BlockingBridge::connect(
-        &format!("tcpout:{}", fc.mavlink_addr),
-        BridgeConfig::default(),
-    )
-    .unwrap();
+    let b = BlockingBridge::connect(&format!("tcpout:{}", fc.mavlink_addr), bcfg).unwrap();
     let mut events = b.subscribe();
     // (sim time ms, action)
     let params = [
@@ -160,11 +157,13 @@ fn run_with(
             _ => {}
         }
     }
+    let nav = b.nav_stats();
     b.close();
     fc.stop();
     let _ = backend.step_deferred(Duration::from_millis(200));
     let _ = backend.answer();
     Run {
+        nav,
         hold,
         track,
         texts,
@@ -252,6 +251,12 @@ fn the_standin_holds_through_a_late_lossy_link() {
     println!(
         "lossy late link: hold RMS {rms:.4} m, max {worst:.4} m over {} samples",
         r.hold.len()
+    );
+    println!("link: {:?}", r.nav);
+    assert!(
+        r.nav.lost > 100 && r.nav.lost < r.nav.offered / 3,
+        "{:?}",
+        r.nav
     );
     assert!(r.final_height > 1.0);
     assert!(rms < 0.05, "hold RMS {rms:.4} m (max {worst:.4} m)");
