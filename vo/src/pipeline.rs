@@ -218,6 +218,13 @@ struct Track {
     inlier: bool,
 }
 
+#[derive(Clone, Debug, Default)]
+struct PnpScratch {
+    pts: Vec<Vector3<f64>>,
+    xs: Vec<Vector3<f64>>,
+    idx: Vec<usize>,
+}
+
 const LOST_POS_VAR: f64 = 1.0e4;
 const LOST_ROT_VAR: f64 = 1.0;
 
@@ -248,6 +255,7 @@ pub struct Vo {
     frozen_frames: u32,
     scale: ScaleEstimator,
     scale_scratch: Vec<f64>,
+    pnp_scratch: PnpScratch,
     out_pos: Vector3<f64>,
     prev_internal_body: Vector3<f64>,
     prev_out_pos: Vector3<f64>,
@@ -284,6 +292,7 @@ impl Vo {
             frozen_frames: 0,
             scale: ScaleEstimator::new(31),
             scale_scratch: Vec::new(),
+            pnp_scratch: PnpScratch::default(),
             out_pos: Vector3::zeros(),
             prev_internal_body: Vector3::zeros(),
             prev_out_pos: Vector3::zeros(),
@@ -624,9 +633,18 @@ impl Vo {
 
     /// PnP against the landmarks; returns the pose information matrix when the pose holds.
     fn track_pose(&mut self) -> Option<Matrix6<f64>> {
-        let mut pts = Vec::with_capacity(self.tracks.len());
-        let mut xs = Vec::with_capacity(self.tracks.len());
-        let mut idx = Vec::with_capacity(self.tracks.len());
+        // Reuse the match buffers across frames.
+        let mut scratch = std::mem::take(&mut self.pnp_scratch);
+        let r = self.track_pose_with(&mut scratch);
+        self.pnp_scratch = scratch;
+        r
+    }
+
+    fn track_pose_with(&mut self, scratch: &mut PnpScratch) -> Option<Matrix6<f64>> {
+        let PnpScratch { pts, xs, idx } = scratch;
+        pts.clear();
+        xs.clear();
+        idx.clear();
         for (i, t) in self.tracks.iter().enumerate() {
             if let Some(p) = t.landmark {
                 pts.push(p);
@@ -642,8 +660,8 @@ impl Vo {
         }
         let f = self.cfg.camera.focal();
         let res = pnp_ransac(
-            &pts,
-            &xs,
+            pts,
+            xs,
             self.cfg.reprojection_threshold_px / f,
             self.cfg.pixel_sigma_px / f,
             0.999,
