@@ -1,1 +1,252 @@
-//! `vobench render`.
+//! `vobench render`: frames of a scene without physics, along the mission flown kinematically.
+//!
+//! `--at S` writes one PNG; `--frames N` writes a sequence in the EuRoC layout so that any
+//! VO tool can run on it:
+//!
+//! ```text
+//! DIR/mav0/cam0/data/<ns>.png            8-bit gray frames, named by sim time in ns
+//! DIR/mav0/cam0/data.csv                 #timestamp [ns],filename
+//! DIR/mav0/cam0/sensor.yaml              intrinsics, radial-tangential distortion, T_BS
+//! DIR/mav0/state_groundtruth_estimate0/data.csv
+//!                                        camera poses (world ENU ← camera) and velocities
+//! ```
+//!
+//! Unlike the EuRoC dataset, the ground truth here is the pose of the camera itself (what a
+//! VO estimates), not of the body; `T_BS` in `sensor.yaml` still gives body ← camera.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, bail};
+use sim::flight_path::FlightPath;
+use sim::render::{Conditions, FrameRequest, Gpu, RenderOptions, Renderer, save_gray_png};
+use sim::world::World;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct RenderArgs {
+    /// The scene file.
+    pub scene: PathBuf,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write a sequence of N frames at the camera's rate, in the EuRoC layout.
+    #[arg(long, conflicts_with = "at")]
+    pub frames: Option<u32>,
+    /// Write one frame at this sim time, s, as a PNG.
+    #[arg(long)]
+    pub at: Option<f64>,
+    /// Sim time of the first frame of a sequence, s.
+    #[arg(long, default_value_t = 0.0)]
+    pub start: f64,
+    /// No progress bar (also off when stderr is not a terminal).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// One frame's capture time in µs (sim time, the run's only clock).
+fn frame_time_us(start_s: f64, rate: f32, i: u32) -> u64 {
+    ((start_s + i as f64 / rate as f64) * 1e6).round() as u64
+}
+
+pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
+    let scene = scenes::load_file(&args.scene).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let world = World::from_scenario(&scene);
+    let gpu = Arc::new(Gpu::new()?);
+    eprintln!("render: adapter {}", gpu.adapter_info());
+    let mut renderer = Renderer::new(gpu, &world, &scene.camera, RenderOptions::default())
+        .with_context(|| format!("building the renderer for {}", args.scene.display()))?;
+    let path = FlightPath::from_scenario(&scene);
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+
+    match (args.at, args.frames) {
+        (Some(t), None) => {
+            let t_us = (t * 1e6).round() as u64;
+            let mut last = None;
+            let gray = render_at(&mut renderer, &scene, &world, &path, t_us, 0, &mut last)?;
+            let file = args
+                .out
+                .join(format!("{}_{}ns.png", scene.name, t_us * 1000));
+            let (w, h) = (scene.camera.resolution[0], scene.camera.resolution[1]);
+            save_gray_png(&file, w, h, &gray)?;
+            println!("{}", file.display());
+            Ok(())
+        }
+        (None, Some(n)) => write_euroc(args, &scene, &world, &path, &mut renderer, n),
+        (None, None) => bail!("say what to render: --frames N (a sequence) or --at SECONDS"),
+        (Some(_), Some(_)) => bail!("--frames and --at exclude each other"),
+    }
+}
+
+/// Render the frame captured at `t_us`, applying the scene's faults (blackout, freeze,
+/// lights, exposure, plain surfaces, motion blur).
+fn render_at(
+    r: &mut Renderer,
+    scene: &scenes::Scenario,
+    world: &World,
+    path: &FlightPath,
+    t_us: u64,
+    frame_index: u64,
+    last: &mut Option<Vec<u8>>,
+) -> anyhow::Result<Vec<u8>> {
+    let t = t_us as f64 * 1e-6;
+    let c = Conditions::at(scene, world, t);
+    if c.freeze
+        && let Some(prev) = last
+    {
+        return Ok(prev.clone());
+    }
+    let gray = if c.blackout {
+        vec![0u8; (scene.camera.resolution[0] * scene.camera.resolution[1]) as usize]
+    } else {
+        let poses: Vec<_> = c
+            .subframe_times(t, scene.camera.blur_samples)
+            .into_iter()
+            .map(|ts| r.camera().world_from_camera(&path.state(ts).pose()))
+            .collect();
+        let req = FrameRequest {
+            poses: &poses,
+            lights: &c.lights,
+            exposure_scale: c.exposure_scale,
+            plain_surfaces: &c.plain_surfaces,
+            frame_index,
+        };
+        r.render(&req)?.gray.to_vec()
+    };
+    *last = Some(gray.clone());
+    Ok(gray)
+}
+
+fn write_euroc(
+    args: &RenderArgs,
+    scene: &scenes::Scenario,
+    world: &World,
+    path: &FlightPath,
+    r: &mut Renderer,
+    n: u32,
+) -> anyhow::Result<()> {
+    let cam_dir = args.out.join("mav0/cam0");
+    let data_dir = cam_dir.join("data");
+    let gt_dir = args.out.join("mav0/state_groundtruth_estimate0");
+    for d in [&data_dir, &gt_dir] {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    write_file(&cam_dir.join("sensor.yaml"), &sensor_yaml(r, scene))?;
+
+    let bar = if args.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(n as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "render {bar:40} {pos}/{len} frames  {per_sec}  eta {eta}",
+        )
+        .expect("valid template"),
+    );
+    let mut frames_csv = String::from("#timestamp [ns],filename\n");
+    let mut gt_csv = String::from(
+        "#timestamp,p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],\
+         q_RS_z [],v_RS_R_x [m s^-1],v_RS_R_y [m s^-1],v_RS_R_z [m s^-1],\
+         b_w_RS_S_x [rad s^-1],b_w_RS_S_y [rad s^-1],b_w_RS_S_z [rad s^-1],\
+         b_a_RS_S_x [m s^-2],b_a_RS_S_y [m s^-2],b_a_RS_S_z [m s^-2]\n",
+    );
+    let (w, h) = (scene.camera.resolution[0], scene.camera.resolution[1]);
+    let mut last = None;
+    let started = std::time::Instant::now();
+    for i in 0..n {
+        let t_us = frame_time_us(args.start, scene.camera.rate, i);
+        let ns = t_us * 1000;
+        let gray = render_at(r, scene, world, path, t_us, i as u64, &mut last)?;
+        let name = format!("{ns}.png");
+        save_gray_png(&data_dir.join(&name), w, h, &gray)?;
+        writeln!(frames_csv, "{ns},{name}").expect("string write");
+
+        let st = path.state(t_us as f64 * 1e-6);
+        let cam = r.camera().world_from_camera(&st.pose());
+        let p = cam.translation.vector;
+        let q = cam.rotation.coords; // x, y, z, w
+        // Velocity of the optical centre: body velocity plus yaw rate × lever arm.
+        let lever = cam.translation.vector - st.pose().translation.vector;
+        let v = [
+            st.velocity[0] - st.yaw_rate * lever.y,
+            st.velocity[1] + st.yaw_rate * lever.x,
+            st.velocity[2],
+        ];
+        writeln!(
+            gt_csv,
+            "{ns},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},0,0,0,0,0,0",
+            p.x, p.y, p.z, q.w, q.x, q.y, q.z, v[0], v[1], v[2]
+        )
+        .expect("string write");
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    write_file(&cam_dir.join("data.csv"), &frames_csv)?;
+    write_file(&gt_dir.join("data.csv"), &gt_csv)?;
+    let secs = started.elapsed().as_secs_f64();
+    eprintln!(
+        "render: {n} frames in {secs:.1} s ({:.1} ms/frame incl. PNG) → {}",
+        secs * 1e3 / n.max(1) as f64,
+        args.out.join("mav0").display()
+    );
+    Ok(())
+}
+
+/// `sensor.yaml` of EuRoC's cam0: intrinsics, distortion and body ← camera extrinsics.
+fn sensor_yaml(r: &Renderer, scene: &scenes::Scenario) -> String {
+    let m = r.camera();
+    let t = m.body_from_camera.to_homogeneous();
+    let mut rows = Vec::new();
+    for i in 0..4 {
+        rows.push(
+            (0..4)
+                .map(|j| format!("{:.12}", t[(i, j)]))
+                .collect::<Vec<_>>()
+                .join(", "),
+        );
+    }
+    let [k1, k2, p1, p2] = m.distortion;
+    format!(
+        "%YAML:1.0\n\
+         # Written by vobench render from {scene}.\n\
+         sensor_type: camera\n\
+         comment: vobench simulated camera (ground truth is of this camera, not the body)\n\
+         \n\
+         # Sensor extrinsics wrt. the body-frame (FLU): body <- camera.\n\
+         T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n\
+         \n\
+         rate_hz: {rate}\n\
+         resolution: [{w}, {h}]\n\
+         camera_model: pinhole\n\
+         intrinsics: [{fx}, {fy}, {cx}, {cy}] #fu, fv, cu, cv\n\
+         distortion_model: radial-tangential\n\
+         distortion_coefficients: [{k1}, {k2}, {p1}, {p2}]\n",
+        rows.join(",\n         "),
+        scene = scene.name,
+        rate = scene.camera.rate,
+        w = m.width,
+        h = m.height,
+        fx = m.fx,
+        fy = m.fy,
+        cx = m.cx,
+        cy = m.cy,
+    )
+}
+
+fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_times_follow_the_camera_rate() {
+        assert_eq!(frame_time_us(0.0, 30.0, 0), 0);
+        assert_eq!(frame_time_us(0.0, 30.0, 3), 100_000);
+        assert_eq!(frame_time_us(2.0, 20.0, 1), 2_050_000);
+    }
+}
