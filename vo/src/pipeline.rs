@@ -337,7 +337,7 @@ impl Vo {
             } else {
                 0
             };
-            let r_pred = self.gyro_rotation(f.imu);
+            let r_pred = predict_camera_rotation(f.imu, &self.cfg.body_from_camera);
             self.track_features(r_pred.as_ref());
         }
 
@@ -376,21 +376,6 @@ impl Vo {
     }
 
     /// Camera rotation prev → cur predicted by integrating the gyro (body frame).
-    fn gyro_rotation(&self, imu: &[ImuSample]) -> Option<Rotation3<f64>> {
-        if imu.len() < 2 {
-            return None;
-        }
-        let mut r_b = Rotation3::identity(); // body_prev ← body_cur
-        for w in imu.windows(2) {
-            let dt = w[1].t_us.saturating_sub(w[0].t_us) as f64 * 1e-6;
-            let g = Vector3::from(w[0].gyro) * dt;
-            r_b *= Rotation3::new(g);
-        }
-        let r_bc = self.cfg.body_from_camera.rotation.to_rotation_matrix();
-        // cam_cur ← cam_prev = R_cb · (body_prev ← body_cur)ᵀ · R_bc.
-        Some(r_bc.inverse() * r_b.inverse() * r_bc)
-    }
-
     fn track_features(&mut self, r_pred: Option<&Rotation3<f64>>) {
         self.pts.clear();
         self.guesses.clear();
@@ -895,6 +880,26 @@ impl Vo {
     }
 }
 
+/// Rotation of camera bearings from the previous frame to the current one (`f_cur = R f_prev`
+/// for a distant point), integrated from the gyro samples between the frames; `None` without
+/// at least two samples.
+pub fn predict_camera_rotation(
+    imu: &[ImuSample],
+    body_from_camera: &Isometry3<f64>,
+) -> Option<Rotation3<f64>> {
+    if imu.len() < 2 {
+        return None;
+    }
+    let mut r_b = Rotation3::identity(); // body_prev ← body_cur
+    for w in imu.windows(2) {
+        let dt = w[1].t_us.saturating_sub(w[0].t_us) as f64 * 1e-6;
+        r_b *= Rotation3::new(Vector3::from(w[0].gyro) * dt);
+    }
+    let r_bc = body_from_camera.rotation.to_rotation_matrix();
+    // cam_cur ← cam_prev = R_cb · (body_prev ← body_cur)ᵀ · R_bc.
+    Some(r_bc.inverse() * r_b.inverse() * r_bc)
+}
+
 /// Median (reorders `v`); 0 for an empty slice.
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
@@ -922,5 +927,35 @@ fn camera_pose_from_body(t_wb: &Isometry3<f64>, t_bc: &Isometry3<f64>) -> PoseCw
     PoseCw {
         r: t_cw.rotation.to_rotation_matrix().into_inner(),
         t: t_cw.translation.vector,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gyro_yaw_left_moves_the_scene_right_in_a_forward_camera() {
+        // Body FLU (z up); camera looking along body x: cam x = −body y, cam y = −body z.
+        let r = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+        let t_bc = Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r)),
+        );
+        // 0.1 rad of yaw to the left (positive about body z) over 10 ms.
+        let imu: Vec<ImuSample> = (0..11)
+            .map(|k| ImuSample {
+                t_us: 1000 * k,
+                gyro: [0.0, 0.0, 10.0],
+                accel: [0.0, 0.0, 9.81],
+            })
+            .collect();
+        let rc = predict_camera_rotation(&imu, &t_bc).unwrap();
+        let ahead = rc * Vector3::new(0.0, 0.0, 1.0);
+        assert!(
+            (ahead.x - 0.1f64.sin()).abs() < 1e-9 && ahead.y.abs() < 1e-12,
+            "{ahead}"
+        );
+        assert!(predict_camera_rotation(&imu[..1], &t_bc).is_none());
     }
 }
