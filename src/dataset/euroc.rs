@@ -1,7 +1,8 @@
 //! EuRoC MAV layout (also what `vobench render` writes): `[mav0/]cam0/data/<ns>.png`,
 //! `cam0/sensor.yaml` (`intrinsics: [fu, fv, cu, cv]`, `distortion_coefficients: [k1, k2, p1,
 //! p2]`, `resolution`, `T_BS` body→sensor), `state_groundtruth_estimate0/data.csv`
-//! (`#timestamp [ns], p_x, p_y, p_z, q_w, q_x, q_y, q_z, …`, the body pose).
+//! (`#timestamp [ns], p_x, p_y, p_z, q_w, q_x, q_y, q_z, …`, the body pose; or the camera pose
+//! when sensor.yaml says "ground truth is of this camera", as `vobench render` writes).
 
 use std::path::{Path, PathBuf};
 
@@ -126,11 +127,21 @@ pub fn open(dir: &Path) -> Result<Sequence> {
     }
     frames.sort_by_key(|f| f.t_us);
     let gt_path = r.join("state_groundtruth_estimate0/data.csv");
-    let groundtruth = if gt_path.is_file() {
+    let mut groundtruth = if gt_path.is_file() {
         Some(read_gt(&gt_path)?)
     } else {
         None
     };
+    // EuRoC's ground truth is the body pose. `vobench render` writes the camera's pose instead
+    // and says so in sensor.yaml; turn it into the body pose, T_WB = T_WC · T_BS⁻¹.
+    if yaml.contains("ground truth is of this camera")
+        && let Some(g) = groundtruth.as_mut()
+    {
+        let t_cb = body_from_camera.inverse();
+        for p in &mut g.poses {
+            *p *= t_cb;
+        }
+    }
     Ok(Sequence {
         layout: Layout::Euroc,
         camera,
