@@ -224,7 +224,10 @@ pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
     )
     .with_context(|| format!("cannot write {}", args.out.join("metrics.json").display()))?;
     if let Some((g, e)) = &plot_data {
-        plot_top_down(&args.out.join("plot.png"), g, e)?;
+        // KITTI's world is its first camera frame (y down): top-down is x–z; EuRoC, TUM and the
+        // bench are z-up worlds: x–y.
+        let axes = if layout == "kitti" { (0, 2) } else { (0, 1) };
+        plot_top_down(&args.out.join("plot.png"), g, e, axes)?;
     }
     Ok(VoRun {
         estimate: est,
@@ -282,19 +285,15 @@ fn score(gt: &Trajectory, est: &Trajectory, metric: bool) -> Result<Scores> {
     })
 }
 
-/// Top-down plot of the estimate (red) over ground truth (black), on the two axes along which
-/// the ground truth spreads most.
-fn plot_top_down(path: &Path, gt: &[Vector3<f64>], est: &[Vector3<f64>]) -> Result<()> {
+/// Top-down plot of the estimate (red) over ground truth (black) on the horizontal axes `ax`,
+/// `ay` of the ground-truth world.
+fn plot_top_down(
+    path: &Path,
+    gt: &[Vector3<f64>],
+    est: &[Vector3<f64>],
+    (ax, ay): (usize, usize),
+) -> Result<()> {
     use plotters::prelude::*;
-    let mut ext = [0.0f64; 3];
-    for (k, e) in ext.iter_mut().enumerate() {
-        let lo = gt.iter().map(|p| p[k]).fold(f64::MAX, f64::min);
-        let hi = gt.iter().map(|p| p[k]).fold(f64::MIN, f64::max);
-        *e = hi - lo;
-    }
-    let mut axes = [0usize, 1, 2];
-    axes.sort_by(|a, b| ext[*b].total_cmp(&ext[*a]));
-    let (ax, ay) = (axes[0].min(axes[1]), axes[0].max(axes[1]));
     let all: Vec<(f64, f64)> = gt.iter().chain(est).map(|p| (p[ax], p[ay])).collect();
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for (x, y) in &all {
