@@ -2,6 +2,7 @@
 //! with what really happened, and reports. It alone sees both ground truth and estimates, so
 //! every metric lives here.
 
+pub mod closed_loop;
 pub mod cmd;
 pub mod dataset;
 pub mod metrics;

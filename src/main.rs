@@ -26,6 +26,10 @@ struct Cli {
 enum Command {
     /// Fly a scene with VO in the loop and write metrics, trajectories and a plot.
     Run(cmd::run::RunArgs),
+    /// Render a scene's camera frames along its mission: one PNG or a EuRoC sequence.
+    Render(cmd::render::RenderArgs),
+    /// Run the VO on a recorded sequence (EuRoC, TUM RGB-D, KITTI, or a video) and score it.
+    Vo(cmd::vo::VoArgs),
     /// Check scene files: prints `ok` per file or every error with file, line and key.
     Check(cmd::check::CheckArgs),
 }
@@ -34,6 +38,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Run(a) => cmd::run::run(a),
+        Command::Render(a) => cmd::render::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Vo(a) => cmd::vo::run(a).map(|()| ExitCode::SUCCESS),
         Command::Check(a) => cmd::check::run(a),
     };
     match result {

@@ -1,0 +1,658 @@
+//! One closed-loop run in simulated time: the flight controller steps MuJoCo through the JSON
+//! SITL backend; between its steps the bench reads the sensors, captures frames, runs the VO,
+//! delivers estimates over MAVLink after their modelled latency, and flies the mission.
+//!
+//! Determinism with the stand-in: everything the bench sends for a step is written before that
+//! step is answered ([`SitlJsonBackend::step_deferred`]), and the stand-in reads MAVLink only at
+//! step boundaries; decisions here use sim time and the truth only.
+
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow};
+#[allow(deprecated)]
+use bridge::mavlink::dialects::ardupilotmega::{
+    COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage, MavModeFlag, PositionTargetTypemask,
+    SET_GPS_GLOBAL_ORIGIN_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+};
+use bridge::{BlockingBridge, BridgeConfig, CopterMode, NavEstimate, NavFormat, Telemetry};
+use nalgebra::{Isometry3, Matrix3, Translation3, Vector3};
+use scenes::Scenario;
+use sim::frames;
+use sim::physics::{PhysicsOptions, Pose, Quad};
+use sim::sensors::Sensors;
+use sim::sitl_json::SitlJsonBackend;
+use sim::standin::{self, StandinConfig};
+
+use crate::metrics::{TruthSample, VoSample};
+use crate::mission::{FcCommand, Mission};
+
+/// Where the external navigation comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NavSource {
+    /// The VO under test.
+    Vo,
+    /// Ground truth at the camera rate: a perfect VO, to test the loop without it.
+    Truth,
+}
+
+/// How to fly.
+#[derive(Debug, Clone)]
+pub struct LoopOptions {
+    pub nav: NavSource,
+    pub seed: u64,
+    pub duration: f64,
+    /// Called about every sim second with the sim time, for a progress bar.
+    pub progress: Option<fn(f64)>,
+}
+
+/// Everything a run recorded, kept even when the run fails part-way.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    pub truth: Vec<TruthSample>,
+    /// True body poses (ENU/FLU) at the truth rate.
+    pub gt: Vec<(f64, Isometry3<f64>)>,
+    /// VO (or truth-as-nav) estimates as delivered, world frame.
+    pub nav: Vec<(f64, Isometry3<f64>)>,
+    pub vo_samples: Vec<VoSample>,
+    /// The flight controller's belief (LOCAL_POSITION_NED, converted), by its own time stamp.
+    pub ekf: Vec<(f64, Vector3<f64>)>,
+    pub vo_ms: Vec<f64>,
+    pub render_ms: Vec<f64>,
+    pub events: Vec<(f64, String)>,
+    /// First contact with a wall, box or pillar: (sim time, what).
+    pub collision: Option<(f64, String)>,
+    pub landed_at: Option<f64>,
+    pub armed_ever: bool,
+    pub sim_time: f64,
+    pub wall_s: f64,
+    pub vo_resets: u32,
+    pub vo_frames: u64,
+    pub vo_tracked_frames: u64,
+    pub flight_controller: String,
+    /// The GPU adapter that rendered, when frames were rendered.
+    pub adapter: Option<String>,
+}
+
+/// The truth is recorded at this rate (and at every frame), Hz.
+const TRUTH_RATE_HZ: f64 = 50.0;
+/// How long the bench waits for the flight controller's next servo packet (wall clock).
+const FC_TIMEOUT: Duration = Duration::from_secs(10);
+/// The EKF origin (any fixed point: there is no GPS indoors).
+const ORIGIN: (f64, f64, f64) = (-35.363261, 149.165230, 584.0);
+
+/// The parameters a run gives the flight controller: external nav for position, velocity,
+/// height and yaw; no GPS (ARDUPILOT.md).
+pub fn external_nav_params() -> Vec<(String, f32)> {
+    [
+        ("VISO_TYPE", 1.0),
+        ("EK3_SRC1_POSXY", 6.0),
+        ("EK3_SRC1_VELXY", 6.0),
+        ("EK3_SRC1_POSZ", 6.0),
+        ("EK3_SRC1_YAW", 6.0),
+        ("GPS1_TYPE", 0.0),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
+
+/// Fly `scene` with the stand-in flight controller. On failure the error comes (boxed) with what was
+/// recorded up to then.
+pub fn fly_standin(
+    scene: &Scenario,
+    opts: &LoopOptions,
+) -> Result<Recording, Box<(anyhow::Error, Recording)>> {
+    let mut rec = Recording {
+        flight_controller: standin::IDENTITY.to_string(),
+        ..Default::default()
+    };
+    let started = Instant::now();
+    let result = fly_inner(scene, opts, &mut rec);
+    rec.wall_s = started.elapsed().as_secs_f64();
+    match result {
+        Ok(()) => Ok(rec),
+        Err(e) => Err(Box::new((e, rec))),
+    }
+}
+
+fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Result<()> {
+    // Physics: the drone rests on the floor at the origin, nose east (the scene convention).
+    let air = sim::physics::Airframe::new(
+        scene
+            .vehicle
+            .resolve()
+            .ok_or_else(|| anyhow!("unknown vehicle preset"))?,
+    );
+    let home = Pose::level(Vector3::new(0.0, 0.0, air.rest_height() + 1e-4), 0.0);
+    let physics = PhysicsOptions {
+        start: Some(home),
+        ..PhysicsOptions::default()
+    };
+    let quad = Quad::for_scenario(scene, &physics).context("starting MuJoCo physics")?;
+    let sensors = Sensors::for_scenario(scene, opts.seed);
+    let mut backend = SitlJsonBackend::bind("127.0.0.1:0", quad, sensors)
+        .context("binding the JSON SITL backend")?;
+    let physics_addr = backend.local_addr()?;
+
+    let fc = standin::spawn(StandinConfig {
+        mavlink_addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+        physics_addr,
+        seed: opts.seed,
+        defaults: external_nav_params(),
+        client_timeout: Duration::from_secs(10),
+        physics_timeout: FC_TIMEOUT,
+        max_sim_time_s: Some(opts.duration + 1.0),
+    })
+    .map_err(|e| anyhow!("{e}"))?;
+    let link = BlockingBridge::connect(
+        &format!("tcpout:{}", fc.mavlink_addr),
+        BridgeConfig {
+            nav_format: match scene.link.message {
+                scenes::NavMessage::VisionPosition => NavFormat::VisionPosition,
+                scenes::NavMessage::Odometry => NavFormat::Odometry,
+            },
+            faults: link_faults(scene, opts.seed),
+            ..BridgeConfig::default()
+        },
+    )
+    .map_err(|e| anyhow!("connecting to the stand-in: {e}"))?;
+    let mut telemetry = link.subscribe();
+
+    let home_xyz = home.position;
+    let mut mission = Mission::new(&scene.mission);
+    let mut camera = match opts.nav {
+        NavSource::Vo => Some(CameraInLoop::new(scene, opts.seed)?),
+        NavSource::Truth => None,
+    };
+    if let Some(c) = &camera {
+        rec.adapter = Some(c.adapter.clone());
+    }
+    let duration_us = (opts.duration * 1e6) as u64;
+    let frame_period_us = (1e6 / scene.camera.rate as f64).round() as u64;
+    let link_period_us = (1e6 / scene.link.rate as f64).round() as u64;
+    let latency_us = (scene.vo.latency as f64 * 1e6).round() as u64;
+    let mut next_frame_us = 0u64;
+    let mut next_truth_us = 0u64;
+    let mut next_progress = 1.0;
+    let mut last_nav_offer_us: Option<u64> = None;
+    let mut pending: VecDeque<(u64, NavEstimate, Isometry3<f64>)> = VecDeque::new();
+    let mut origin_sent = false;
+    let mut last_t;
+
+    loop {
+        let step = backend
+            .step_deferred(FC_TIMEOUT)
+            .map_err(|e| anyhow!("physics backend: {e}"))?
+            .ok_or_else(|| {
+                anyhow!(
+                    "the flight controller sent no servo packet for {FC_TIMEOUT:?}: it died or hung"
+                )
+            })?;
+        let s = step.state;
+        let t_us = s.t_us;
+        let t = t_us as f64 * 1e-6;
+        last_t = t;
+        let pose = Isometry3::from_parts(Translation3::from(s.position - home_xyz), s.attitude);
+
+        if let Some(c) = camera.as_mut()
+            && scene.vo.use_imu
+        {
+            let imu = step.readings.imu;
+            c.imu.push(vo::ImuSample {
+                t_us: imu.t_us,
+                gyro: [imu.gyro.x, imu.gyro.y, imu.gyro.z],
+                accel: [imu.accel.x, imu.accel.y, imu.accel.z],
+            });
+        }
+
+        if !origin_sent {
+            link_send(&link, &origin_msg())?;
+            origin_sent = true;
+        }
+
+        // Collisions: anything but the floor counts.
+        if rec.collision.is_none() && s.contact.any() {
+            let what = [
+                (sim::world::Role::Wall, "a wall"),
+                (sim::world::Role::Obstacle, "an obstacle"),
+                (sim::world::Role::Ceiling, "the ceiling"),
+            ]
+            .iter()
+            .find(|(r, _)| s.contact.touches(*r))
+            .map(|(_, w)| *w);
+            if let Some(what) = what {
+                rec.collision = Some((t, what.to_string()));
+                rec.events.push((t, format!("collision with {what}")));
+            }
+        }
+
+        if t_us >= next_truth_us {
+            rec.truth.push(TruthSample {
+                t,
+                position: pose.translation.vector,
+                hold_setpoint: mission.hold_setpoint(),
+            });
+            rec.gt.push((t, pose));
+            next_truth_us += (1e6 / TRUTH_RATE_HZ) as u64;
+        }
+
+        // A camera frame: the estimate is ready `latency` later.
+        if t_us >= next_frame_us {
+            next_frame_us += frame_period_us;
+            match opts.nav {
+                NavSource::Truth => {
+                    let due = last_nav_offer_us.is_none_or(|l| t_us >= l + link_period_us);
+                    if due {
+                        last_nav_offer_us = Some(t_us);
+                        let est = truth_nav(t_us, &pose, &s.velocity);
+                        pending.push_back((t_us + latency_us, est, pose));
+                    }
+                }
+                NavSource::Vo => {
+                    let cam = camera.as_mut().expect("camera in the loop with --nav vo");
+                    let world_from_body =
+                        Isometry3::from_parts(Translation3::from(s.position), s.attitude);
+                    let range = scene
+                        .vo
+                        .use_rangefinder
+                        .then_some(step.readings.range)
+                        .flatten();
+                    let est = cam.frame(scene, t_us, &world_from_body, range, rec)?;
+                    rec.vo_frames += 1;
+                    rec.vo_resets = est.reset_counter;
+                    let claims = est.quality > 0;
+                    rec.vo_tracked_frames += u64::from(claims);
+                    rec.vo_samples.push(VoSample {
+                        t,
+                        position: est.pose.translation.vector,
+                        truth: pose.translation.vector,
+                        covariance: position_block(&est.pose_covariance),
+                        quality: est.quality,
+                        tracking: claims,
+                    });
+                    // A VO that cannot see stops claiming a pose; the flight controller's
+                    // failsafe then takes over, as it would on a real drone.
+                    let due = last_nav_offer_us.is_none_or(|l| t_us >= l + link_period_us);
+                    if claims && due {
+                        last_nav_offer_us = Some(t_us);
+                        pending.push_back((t_us + latency_us, vo_nav(&est), est.pose));
+                    }
+                }
+            }
+        }
+        while pending.front().is_some_and(|(due, _, _)| *due <= t_us) {
+            let (_, est, world_pose) = pending.pop_front().unwrap();
+            link.send_nav(&est, t_us).map_err(|e| anyhow!("{e}"))?;
+            rec.nav.push((est.time_usec as f64 * 1e-6, world_pose));
+        }
+        link.advance(t_us).map_err(|e| anyhow!("{e}"))?;
+
+        // The mission.
+        let (_, _, yaw) = s.attitude.euler_angles();
+        for cmd in mission.update(t, pose.translation.vector, yaw) {
+            if !matches!(cmd, FcCommand::Target { .. }) {
+                rec.events.push((t, format!("{cmd:?}")));
+            }
+            link_send(&link, &command_msg(&cmd))?;
+        }
+        if rec.landed_at.is_none()
+            && let Some(l) = mission.landed_at()
+        {
+            rec.landed_at = Some(l);
+            rec.events.push((l, "landed".into()));
+        }
+
+        // Telemetry: the flight controller's belief, modes, refusals.
+        for ev in BlockingBridge::try_events(&mut telemetry) {
+            match ev {
+                Telemetry::LocalPosition {
+                    time_boot_ms,
+                    position_ned,
+                    ..
+                } => {
+                    let p = frames::ned_to_enu(Vector3::new(
+                        position_ned[0] as f64,
+                        position_ned[1] as f64,
+                        position_ned[2] as f64,
+                    ));
+                    rec.ekf.push((time_boot_ms as f64 * 1e-3, p));
+                }
+                Telemetry::StatusText { text, .. } => rec.events.push((t, format!("FC: {text}"))),
+                Telemetry::Heartbeat { armed, .. } => rec.armed_ever |= armed,
+                Telemetry::CommandAck { command, result }
+                    if result
+                        != bridge::mavlink::dialects::ardupilotmega::MavResult::MAV_RESULT_ACCEPTED =>
+                {
+                    rec.events.push((t, format!("FC refused {command:?}: {result:?}")));
+                }
+                Telemetry::Disconnected { reason } => {
+                    return Err(anyhow!(
+                        "MAVLink link to the flight controller lost: {reason}"
+                    ));
+                }
+                _ => {}
+            }
+        }
+
+        backend
+            .answer()
+            .map_err(|e| anyhow!("physics backend: {e}"))?;
+        if t >= next_progress {
+            if let Some(p) = opts.progress {
+                p(t);
+            }
+            next_progress += 1.0;
+        }
+        if t_us >= duration_us
+            || (mission.is_done() && mission.landed_at().is_some_and(|l| t > l + 1.0))
+        {
+            break;
+        }
+    }
+    rec.sim_time = last_t;
+    link.close();
+    fc.stop();
+    // Answer once more so the stand-in sees its stop flag rather than waiting on us.
+    let _ = backend.step_deferred(Duration::from_millis(200));
+    let _ = backend.answer();
+    let report = fc.join().map_err(|e| anyhow!("{e}"))?;
+    rec.events
+        .push((last_t, format!("flight controller: {}", report.identity)));
+    Ok(())
+}
+
+/// The camera and the VO riding on the drone: renders each frame from the pose at capture
+/// (with the faults in force), then runs the VO on it.
+struct CameraInLoop {
+    world: sim::world::World,
+    renderer: sim::render::Renderer,
+    model: sim::camera::CameraModel,
+    vo: vo::Vo,
+    imu: Vec<vo::ImuSample>,
+    last: Vec<u8>,
+    frame_index: u64,
+    adapter: String,
+}
+
+impl CameraInLoop {
+    fn new(scene: &Scenario, seed: u64) -> Result<CameraInLoop> {
+        let world = sim::world::World::from_scenario(scene);
+        let gpu = std::sync::Arc::new(sim::render::Gpu::new().map_err(|e| anyhow!("{e}"))?);
+        let adapter = gpu.adapter_info();
+        let renderer = sim::render::Renderer::new(
+            gpu,
+            &world,
+            &scene.camera,
+            sim::render::RenderOptions::default(),
+        )
+        .map_err(|e| anyhow!("{e}"))?;
+        let model = sim::camera::CameraModel::from_scene(&scene.camera);
+        let [k1, k2, p1, p2] = model.distortion;
+        let mut cfg = vo::VoConfig::new(vo::CameraIntrinsics {
+            width: model.width as usize,
+            height: model.height as usize,
+            fx: model.fx,
+            fy: model.fy,
+            cx: model.cx,
+            cy: model.cy,
+            k1,
+            k2,
+            p1,
+            p2,
+            k3: 0.0,
+        });
+        cfg.body_from_camera = model.body_from_camera;
+        cfg.max_features = scene.vo.max_features as usize;
+        cfg.seed = seed;
+        let vo = vo::Vo::new(cfg).map_err(|e| anyhow!("VO configuration: {e}"))?;
+        Ok(CameraInLoop {
+            world,
+            renderer,
+            model,
+            vo,
+            imu: Vec::new(),
+            last: Vec::new(),
+            frame_index: 0,
+            adapter,
+        })
+    }
+
+    fn frame(
+        &mut self,
+        scene: &Scenario,
+        t_us: u64,
+        world_from_body: &Isometry3<f64>,
+        range: Option<f64>,
+        rec: &mut Recording,
+    ) -> Result<vo::VoEstimate> {
+        let t = t_us as f64 * 1e-6;
+        let cond = sim::render::Conditions::at(scene, &self.world, t);
+        let pose = self.model.world_from_camera(world_from_body);
+        let started = Instant::now();
+        let (w, h) = (self.model.width as usize, self.model.height as usize);
+        if cond.freeze && !self.last.is_empty() {
+            // The camera repeats its last frame.
+        } else if cond.blackout {
+            self.last.clear();
+            self.last.resize(w * h, 0);
+        } else {
+            let mut req = sim::render::FrameRequest::still(&pose, &cond.lights, self.frame_index);
+            req.exposure_scale = cond.exposure_scale;
+            req.plain_surfaces = &cond.plain_surfaces;
+            let frame = self
+                .renderer
+                .render(&req)
+                .map_err(|e| anyhow!("render: {e}"))?;
+            self.last.clear();
+            self.last.extend_from_slice(frame.gray);
+        }
+        self.frame_index += 1;
+        rec.render_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        let started = Instant::now();
+        let image = vo::ImageView::new(&self.last, w, h, w).map_err(|e| anyhow!("{e}"))?;
+        let est = self
+            .vo
+            .process(&vo::FrameInput {
+                t_us,
+                image,
+                range_m: range.map(|r| r as f32),
+                imu: &self.imu,
+            })
+            .map_err(|e| anyhow!("VO: {e}"))?;
+        rec.vo_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        self.imu.clear();
+        Ok(est)
+    }
+}
+
+/// A VO estimate in MAVLink's frames. The VO's world is the body at its first frame, which is
+/// the drone at rest at home, level and facing east: the world ENU frame about home.
+fn vo_nav(est: &vo::VoEstimate) -> NavEstimate {
+    let p = frames::enu_to_ned(est.pose.translation.vector);
+    let v = frames::enu_to_ned(est.velocity);
+    let q = frames::quat_wxyz(&frames::att_enu_flu_to_ned_frd(est.pose.rotation));
+    let mut n = NavEstimate::new(
+        est.t_us,
+        [p.x as f32, p.y as f32, p.z as f32],
+        [v.x as f32, v.y as f32, v.z as f32],
+        q.map(|c| c as f32),
+    );
+    // Position variances swap x/y from ENU to NED; angles keep their magnitudes.
+    let c = &est.pose_covariance;
+    let var = [
+        c[(1, 1)],
+        c[(0, 0)],
+        c[(2, 2)],
+        c[(3, 3)],
+        c[(4, 4)],
+        c[(5, 5)],
+    ];
+    let mut cov = [0.0f32; 21];
+    for (k, &i) in bridge::nav::UPPER6_DIAG.iter().enumerate() {
+        cov[i] = var[k] as f32;
+    }
+    n.pose_covariance = cov;
+    let vc = &est.velocity_covariance;
+    n.velocity_covariance = [
+        vc[(1, 1)] as f32,
+        0.0,
+        0.0,
+        vc[(0, 0)] as f32,
+        0.0,
+        vc[(2, 2)] as f32,
+    ];
+    n.reset_counter = (est.reset_counter % 256) as u8;
+    n.quality = est.quality.min(100) as i8;
+    n
+}
+
+/// Ground truth as a perfect VO would report it, in MAVLink's frames.
+fn truth_nav(t_us: u64, pose: &Isometry3<f64>, velocity_enu: &Vector3<f64>) -> NavEstimate {
+    let p = frames::enu_to_ned(pose.translation.vector);
+    let v = frames::enu_to_ned(*velocity_enu);
+    let q = frames::quat_wxyz(&frames::att_enu_flu_to_ned_frd(pose.rotation));
+    NavEstimate::new(
+        t_us,
+        [p.x as f32, p.y as f32, p.z as f32],
+        [v.x as f32, v.y as f32, v.z as f32],
+        q.map(|c| c as f32),
+    )
+    .with_pose_sigma(0.01, 0.01)
+    .with_velocity_sigma(0.05)
+}
+
+fn link_faults(scene: &Scenario, seed: u64) -> bridge::LinkFaults {
+    use bridge::{FaultKind, FaultWindow};
+    let windows = scene
+        .faults
+        .iter()
+        .filter_map(|f| {
+            let kind = match f {
+                scenes::Fault::LinkLatency {
+                    latency, jitter, ..
+                } => FaultKind::Latency {
+                    latency_s: *latency as f64,
+                    jitter_s: *jitter as f64,
+                },
+                scenes::Fault::LinkLoss { probability, .. } => FaultKind::Loss {
+                    probability: *probability as f64,
+                },
+                scenes::Fault::LinkBlackout { .. } => FaultKind::Blackout,
+                _ => return None,
+            };
+            Some(FaultWindow {
+                start_us: (f.at() * 1e6) as u64,
+                end_us: f.duration().map(|d| ((f.at() + d) * 1e6) as u64),
+                kind,
+            })
+        })
+        .collect();
+    bridge::LinkFaults::new(seed, scene.link.latency as f64, windows)
+}
+
+fn link_send(link: &BlockingBridge, msg: &MavMessage) -> Result<()> {
+    link.send(msg).map_err(|e| anyhow!("MAVLink send: {e}"))
+}
+
+#[allow(deprecated)]
+fn origin_msg() -> MavMessage {
+    MavMessage::SET_GPS_GLOBAL_ORIGIN(SET_GPS_GLOBAL_ORIGIN_DATA {
+        latitude: (ORIGIN.0 * 1e7).round() as i32,
+        longitude: (ORIGIN.1 * 1e7).round() as i32,
+        altitude: (ORIGIN.2 * 1e3).round() as i32,
+        target_system: 1,
+        time_usec: 0,
+    })
+}
+
+fn command_long(command: MavCmd, params: [f32; 7]) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: params[0],
+        param2: params[1],
+        param3: params[2],
+        param4: params[3],
+        param5: params[4],
+        param6: params[5],
+        param7: params[6],
+        command,
+        target_system: 1,
+        target_component: 1,
+        confirmation: 0,
+    })
+}
+
+/// The MAVLink message for a mission command (world ENU → local NED here, at the boundary).
+fn command_msg(cmd: &FcCommand) -> MavMessage {
+    let custom = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32;
+    match cmd {
+        FcCommand::Guided => command_long(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [
+                custom,
+                CopterMode::Guided as u32 as f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+        ),
+        FcCommand::Land => command_long(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [
+                custom,
+                CopterMode::Land as u32 as f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+        ),
+        FcCommand::Arm => command_long(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        FcCommand::Takeoff { altitude } => command_long(
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, *altitude],
+        ),
+        FcCommand::Target { position, yaw } => {
+            let ned = frames::enu_to_ned(*position);
+            // ENU yaw (from east, counter-clockwise) → NED yaw (from north, clockwise).
+            let yaw_ned = std::f64::consts::FRAC_PI_2 - yaw;
+            let mask = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                time_boot_ms: 0,
+                x: ned.x as f32,
+                y: ned.y as f32,
+                z: ned.z as f32,
+                vx: 0.0,
+                vy: 0.0,
+                vz: 0.0,
+                afx: 0.0,
+                afy: 0.0,
+                afz: 0.0,
+                yaw: yaw_ned as f32,
+                yaw_rate: 0.0,
+                type_mask: mask,
+                target_system: 1,
+                target_component: 1,
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            })
+        }
+    }
+}
+
+/// The 3×3 position block of a 6×6 covariance.
+pub fn position_block(c: &nalgebra::Matrix6<f64>) -> Matrix3<f64> {
+    c.fixed_view::<3, 3>(0, 0).into_owned()
+}

@@ -1,0 +1,65 @@
+//! `vobench run --nav truth`: the whole loop — MuJoCo physics, the JSON SITL backend, the
+//! stand-in flight controller over real MAVLink, the mission — with ground truth as a perfect
+//! VO. The drone must take off and hold still, and a rerun must be byte-identical.
+
+use std::path::Path;
+use std::process::Command;
+
+fn fly(out: &Path) -> serde_json::Value {
+    let status = Command::new(env!("CARGO_BIN_EXE_vobench"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "run",
+            "scenes/office_hover.toml",
+            "--nav",
+            "truth",
+            "--duration",
+            "25",
+        ])
+        .arg("--out")
+        .arg(out)
+        .status()
+        .unwrap();
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert!(status.success(), "run failed: {m:#}");
+    m
+}
+
+#[test]
+fn the_stand_in_holds_the_default_scene_on_perfect_nav_repeatably() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let m = fly(&a);
+    assert_eq!(m["passed"], true, "{m:#}");
+    assert_eq!(m["autopilot"], "standin");
+    assert!(
+        m["flight_controller"]
+            .as_str()
+            .unwrap()
+            .contains("stand-in")
+    );
+    let hold = &m["hold"];
+    let rms = hold["drift_rms_m"].as_f64().unwrap();
+    assert!(rms < 0.05, "hold drift {rms} m RMS on perfect nav: {m:#}");
+    assert!(hold["duration_s"].as_f64().unwrap() > 20.0, "{m:#}");
+    assert!(hold["vertical_rms_m"].as_f64().unwrap() < 0.10, "{m:#}");
+    assert!(m["ekf"]["error_rms_m"].as_f64().unwrap() < 0.10, "{m:#}");
+    for f in ["gt.tum", "vo.tum", "ekf.tum", "plot.png", "run.log"] {
+        assert!(a.join(f).is_file(), "{f} missing");
+    }
+
+    // Determinism: everything but wall-clock figures is identical on a rerun.
+    let mut n = fly(&b);
+    let mut m = m;
+    m.as_object_mut().unwrap().remove("timing");
+    n.as_object_mut().unwrap().remove("timing");
+    assert_eq!(m, n, "metrics differ between identical runs");
+    for f in ["gt.tum", "vo.tum", "ekf.tum"] {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between identical runs"
+        );
+    }
+}
