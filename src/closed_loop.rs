@@ -13,8 +13,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow};
 #[allow(deprecated)]
 use bridge::mavlink::dialects::ardupilotmega::{
-    COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage, MavModeFlag, PositionTargetTypemask,
-    SET_GPS_GLOBAL_ORIGIN_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    MavCmd, MavMessage, MavModeFlag, SET_GPS_GLOBAL_ORIGIN_DATA,
 };
 use bridge::{BlockingBridge, BridgeConfig, CopterMode, NavEstimate, NavFormat, Telemetry};
 use nalgebra::{Isometry3, Matrix3, Translation3, Vector3};
@@ -568,19 +567,7 @@ fn origin_msg() -> MavMessage {
 }
 
 fn command_long(command: MavCmd, params: [f32; 7]) -> MavMessage {
-    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: params[0],
-        param2: params[1],
-        param3: params[2],
-        param4: params[3],
-        param5: params[4],
-        param6: params[5],
-        param7: params[6],
-        command,
-        target_system: 1,
-        target_component: 1,
-        confirmation: 0,
-    })
+    bridge::control::command_long(1, 1, command, params, 0)
 }
 
 /// The MAVLink message for a mission command (world ENU → local NED here, at the boundary).
@@ -623,31 +610,12 @@ fn command_msg(cmd: &FcCommand) -> MavMessage {
             let ned = frames::enu_to_ned(*position);
             // ENU yaw (from east, counter-clockwise) → NED yaw (from north, clockwise).
             let yaw_ned = std::f64::consts::FRAC_PI_2 - yaw;
-            let mask = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
-                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
-                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
-                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
-                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
-            MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-                time_boot_ms: 0,
-                x: ned.x as f32,
-                y: ned.y as f32,
-                z: ned.z as f32,
-                vx: 0.0,
-                vy: 0.0,
-                vz: 0.0,
-                afx: 0.0,
-                afy: 0.0,
-                afz: 0.0,
-                yaw: yaw_ned as f32,
-                yaw_rate: 0.0,
-                type_mask: mask,
-                target_system: 1,
-                target_component: 1,
-                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-            })
+            bridge::control::position_target(
+                1,
+                1,
+                [ned.x as f32, ned.y as f32, ned.z as f32],
+                yaw_ned as f32,
+            )
         }
     }
 }

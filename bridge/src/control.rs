@@ -284,33 +284,11 @@ impl Bridge {
     /// acknowledgement for SET_POSITION_TARGET_LOCAL_NED: watch LOCAL_POSITION_NED.
     pub async fn goto_ned(&self, position_ned: [f32; 3], yaw_rad: f32) -> Result<(), BridgeError> {
         let cfg = self.config();
-        let mask = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
-        let [x, y, z] = position_ned;
-        self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
-            SET_POSITION_TARGET_LOCAL_NED_DATA {
-                time_boot_ms: 0,
-                x,
-                y,
-                z,
-                vx: 0.0,
-                vy: 0.0,
-                vz: 0.0,
-                afx: 0.0,
-                afy: 0.0,
-                afz: 0.0,
-                yaw: yaw_rad,
-                yaw_rate: 0.0,
-                type_mask: mask,
-                target_system: cfg.target_system,
-                target_component: cfg.target_component,
-                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-            },
+        self.send(&position_target(
+            cfg.target_system,
+            cfg.target_component,
+            position_ned,
+            yaw_rad,
         ))
         .await
     }
@@ -365,7 +343,44 @@ impl Bridge {
     }
 }
 
-fn command_long(
+/// SET_POSITION_TARGET_LOCAL_NED for a position (local NED, m) and heading (rad from north);
+/// velocity, acceleration and yaw-rate fields are ignored.
+pub fn position_target(
+    target_system: u8,
+    target_component: u8,
+    position_ned: [f32; 3],
+    yaw_rad: f32,
+) -> MavMessage {
+    let mask = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    let [x, y, z] = position_ned;
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: 0,
+        x,
+        y,
+        z,
+        vx: 0.0,
+        vy: 0.0,
+        vz: 0.0,
+        afx: 0.0,
+        afy: 0.0,
+        afz: 0.0,
+        yaw: yaw_rad,
+        yaw_rate: 0.0,
+        type_mask: mask,
+        target_system,
+        target_component,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+    })
+}
+
+/// COMMAND_LONG to a vehicle component.
+pub fn command_long(
     target_system: u8,
     target_component: u8,
     command: MavCmd,
