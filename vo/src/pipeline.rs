@@ -225,6 +225,14 @@ struct PnpScratch {
     idx: Vec<usize>,
 }
 
+/// Median flow below which a not-yet-initialised camera counts as still, pixels.
+const STILL_MAX_FLOW_PX: f64 = 0.3;
+/// Position variance claimed while still before the first map, m² (2 cm).
+const STILL_POS_VAR: f64 = 4e-4;
+/// Rotation variance claimed while still, rad² (0.5°).
+const STILL_ROT_VAR: f64 = 7.6e-5;
+/// Quality claimed while still: usable, but below any tracked pose's.
+const STILL_QUALITY: u8 = 30;
 const LOST_POS_VAR: f64 = 1.0e4;
 const LOST_ROT_VAR: f64 = 1.0;
 
@@ -370,9 +378,58 @@ impl Vo {
             // the map but stop claiming a pose until the picture moves again.
             info = None;
         }
+        let still = info.is_none() && self.stationary_before_init();
         std::mem::swap(&mut self.prev, &mut self.cur);
         self.has_prev = true;
-        Ok(self.make_estimate(f.t_us, dt, info, keyframe))
+        let mut est = self.make_estimate(f.t_us, dt, info, keyframe);
+        if still {
+            // Before the first map, a camera whose features have not moved has not moved:
+            // claim the start pose, with a modest quality and a covariance for the slack that
+            // sub-pixel flow allows, so a drone waiting on the ground has external nav.
+            est.pose_covariance = Matrix6::from_diagonal(&nalgebra::Vector6::new(
+                STILL_POS_VAR,
+                STILL_POS_VAR,
+                STILL_POS_VAR,
+                STILL_ROT_VAR,
+                STILL_ROT_VAR,
+                STILL_ROT_VAR,
+            ));
+            est.velocity_covariance = Matrix3::identity() * STILL_POS_VAR;
+            est.quality = STILL_QUALITY;
+        }
+        Ok(est)
+    }
+
+    /// Never initialised, the picture live, and the tracks since the reference frame still
+    /// within a fraction of a pixel of where they were (median over at least twice the
+    /// inlier minimum, spread over the image).
+    fn stationary_before_init(&self) -> bool {
+        if self.initialised_once || self.frozen_frames > 0 || !self.has_prev {
+            return false;
+        }
+        let mut angles: Vec<f64> = self
+            .tracks
+            .iter()
+            .filter_map(|t| {
+                t.init_x
+                    .map(|r| r.normalize().dot(&t.x.normalize()).clamp(-1.0, 1.0).acos())
+            })
+            .collect();
+        if angles.len() < 2 * self.cfg.min_inliers {
+            return false;
+        }
+        let mut cells = [false; 16];
+        for t in self.tracks.iter().filter(|t| t.init_x.is_some()) {
+            let cx = (t.px[0] as usize * 4 / self.cfg.camera.width.max(1)).min(3);
+            let cy = (t.px[1] as usize * 4 / self.cfg.camera.height.max(1)).min(3);
+            cells[cy * 4 + cx] = true;
+        }
+        if cells.iter().filter(|c| **c).count() < self.cfg.min_spread_cells {
+            return false;
+        }
+        let mid = angles.len() / 2;
+        angles.select_nth_unstable_by(mid, f64::total_cmp);
+        angles[mid] < STILL_MAX_FLOW_PX / self.cfg.camera.fx
     }
 
     /// Camera rotation prev → cur predicted by integrating the gyro (body frame).
