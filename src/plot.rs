@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use anyhow::{Result, anyhow};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 /// A named 2-D path to draw, with its colour.
@@ -81,29 +82,14 @@ pub fn run_plot(
         .y_desc("y north (m)")
         .draw()
         .map_err(|e| err(&e))?;
+    draw_lines(&mut chart, paths, SeriesLabelPosition::UpperRight).map_err(|e| err(&e))?;
     for s in paths {
-        let color = s.color;
-        chart
-            .draw_series(LineSeries::new(
-                s.points.iter().copied(),
-                color.stroke_width(2),
-            ))
-            .map_err(|e| err(&e))?
-            .label(s.name)
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
         if let Some(&p) = s.points.first() {
             chart
-                .draw_series([Circle::new(p, 4, color.filled())])
+                .draw_series([Circle::new(p, 4, s.color.filled())])
                 .map_err(|e| err(&e))?;
         }
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(|e| err(&e))?;
 
     // Timeline with faults shaded.
     let (t0, t1) = range(
@@ -147,14 +133,24 @@ pub fn run_plot(
             )])
             .map_err(|e| err(&e))?;
     }
-    for s in timeline {
+    draw_lines(&mut chart, timeline, SeriesLabelPosition::UpperLeft).map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+/// Each series as a 2-px line with its legend entry, then the legend at `legend`.
+fn draw_lines<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    series: &[Series],
+    legend: SeriesLabelPosition,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    for s in series {
         let color = s.color;
         chart
             .draw_series(LineSeries::new(
                 s.points.iter().copied(),
                 color.stroke_width(2),
-            ))
-            .map_err(|e| err(&e))?
+            ))?
             .label(s.name)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
     }
@@ -162,11 +158,8 @@ pub fn run_plot(
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(legend)
         .draw()
-        .map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))?;
-    Ok(())
 }
 
 #[cfg(test)]
