@@ -52,8 +52,10 @@ pub struct Recording {
     pub truth: Vec<TruthSample>,
     /// True body poses (ENU/FLU) at the truth rate.
     pub gt: Vec<(f64, Isometry3<f64>)>,
-    /// VO (or truth-as-nav) estimates as delivered, world frame.
+    /// VO (or truth-as-nav) estimates as delivered, world frame, by capture time.
     pub nav: Vec<(f64, Isometry3<f64>)>,
+    /// The true body pose at each delivered estimate's capture time (pairs with `nav`).
+    pub nav_truth: Vec<Isometry3<f64>>,
     pub vo_samples: Vec<VoSample>,
     /// The flight controller's belief (LOCAL_POSITION_NED, converted), by its own time stamp.
     pub ekf: Vec<(f64, Vector3<f64>)>,
@@ -176,7 +178,8 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     let mut next_truth_us = 0u64;
     let mut next_progress = 1.0;
     let mut last_nav_offer_us: Option<u64> = None;
-    let mut pending: VecDeque<(u64, NavEstimate, Isometry3<f64>)> = VecDeque::new();
+    // (deliver at, estimate, its world pose, the truth at capture)
+    let mut pending: VecDeque<(u64, NavEstimate, Isometry3<f64>, Isometry3<f64>)> = VecDeque::new();
     let mut origin_sent = false;
     let mut last_t;
 
@@ -246,7 +249,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                     if due {
                         last_nav_offer_us = Some(t_us);
                         let est = truth_nav(t_us, &pose, &s.velocity);
-                        pending.push_back((t_us + latency_us, est, pose));
+                        pending.push_back((t_us + latency_us, est, pose, pose));
                     }
                 }
                 NavSource::Vo => {
@@ -276,15 +279,16 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                     let due = last_nav_offer_us.is_none_or(|l| t_us >= l + link_period_us);
                     if claims && due {
                         last_nav_offer_us = Some(t_us);
-                        pending.push_back((t_us + latency_us, vo_nav(&est), est.pose));
+                        pending.push_back((t_us + latency_us, vo_nav(&est), est.pose, pose));
                     }
                 }
             }
         }
-        while pending.front().is_some_and(|(due, _, _)| *due <= t_us) {
-            let (_, est, world_pose) = pending.pop_front().unwrap();
+        while pending.front().is_some_and(|(due, ..)| *due <= t_us) {
+            let (_, est, world_pose, truth) = pending.pop_front().unwrap();
             link.send_nav(&est, t_us).map_err(|e| anyhow!("{e}"))?;
             rec.nav.push((est.time_usec as f64 * 1e-6, world_pose));
+            rec.nav_truth.push(truth);
         }
         link.advance(t_us).map_err(|e| anyhow!("{e}"))?;
 
@@ -469,15 +473,7 @@ impl CameraInLoop {
 /// A VO estimate in MAVLink's frames. The VO's world is the body at its first frame, which is
 /// the drone at rest at home, level and facing east: the world ENU frame about home.
 fn vo_nav(est: &vo::VoEstimate) -> NavEstimate {
-    let p = frames::enu_to_ned(est.pose.translation.vector);
-    let v = frames::enu_to_ned(est.velocity);
-    let q = frames::quat_wxyz(&frames::att_enu_flu_to_ned_frd(est.pose.rotation));
-    let mut n = NavEstimate::new(
-        est.t_us,
-        [p.x as f32, p.y as f32, p.z as f32],
-        [v.x as f32, v.y as f32, v.z as f32],
-        q.map(|c| c as f32),
-    );
+    let mut n = nav_in_mavlink_frames(est.t_us, &est.pose, &est.velocity);
     // Position variances swap x/y from ENU to NED; angles keep their magnitudes.
     let c = &est.pose_covariance;
     let var = [
@@ -509,6 +505,18 @@ fn vo_nav(est: &vo::VoEstimate) -> NavEstimate {
 
 /// Ground truth as a perfect VO would report it, in MAVLink's frames.
 fn truth_nav(t_us: u64, pose: &Isometry3<f64>, velocity_enu: &Vector3<f64>) -> NavEstimate {
+    nav_in_mavlink_frames(t_us, pose, velocity_enu)
+        .with_pose_sigma(0.01, 0.01)
+        .with_velocity_sigma(0.05)
+}
+
+/// A body pose (ENU/FLU) and velocity (ENU) as an estimate in MAVLink's frames (NED/FRD),
+/// with unknown covariance.
+fn nav_in_mavlink_frames(
+    t_us: u64,
+    pose: &Isometry3<f64>,
+    velocity_enu: &Vector3<f64>,
+) -> NavEstimate {
     let p = frames::enu_to_ned(pose.translation.vector);
     let v = frames::enu_to_ned(*velocity_enu);
     let q = frames::quat_wxyz(&frames::att_enu_flu_to_ned_frd(pose.rotation));
@@ -518,8 +526,6 @@ fn truth_nav(t_us: u64, pose: &Isometry3<f64>, velocity_enu: &Vector3<f64>) -> N
         [v.x as f32, v.y as f32, v.z as f32],
         q.map(|c| c as f32),
     )
-    .with_pose_sigma(0.01, 0.01)
-    .with_velocity_sigma(0.05)
 }
 
 fn link_faults(scene: &Scenario, seed: u64) -> bridge::LinkFaults {

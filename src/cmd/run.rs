@@ -142,21 +142,14 @@ fn write_outputs(
 
     let hold = Hold::from_samples(&rec.truth).unwrap_or_default();
     let honesty = VoHonesty::from_samples(&rec.vo_samples);
-    // Aligned ATE of the delivered estimate against the truth at the same instants.
-    let pairs = traj::associate(&gt, &nav, 0.011);
-    let (g, e): (Vec<_>, Vec<_>) = pairs
-        .iter()
-        .map(|&(i, j)| {
-            (
-                gt.poses[i].translation.vector,
-                nav.poses[j].translation.vector,
-            )
-        })
-        .unzip();
+    // The delivered estimate against the truth at its own capture time (recorded in pairs,
+    // so no association by time stamp), raw and SE(3)-aligned.
+    let gp = &rec.nav_truth;
+    let ep = &nav.poses;
+    let g: Vec<_> = gp.iter().map(|p| p.translation.vector).collect();
+    let e: Vec<_> = ep.iter().map(|p| p.translation.vector).collect();
     let ate = traj::ate(&g, &e, traj::Alignment::Se3).map(|a| a.rmse).ok();
-    let gp: Vec<_> = pairs.iter().map(|&(i, _)| gt.poses[i]).collect();
-    let ep: Vec<_> = pairs.iter().map(|&(_, j)| nav.poses[j]).collect();
-    let drift_pct = traj::drift_pct(&gp, &ep, 1.0).ok();
+    let drift_pct = traj::drift_pct(gp, ep, 1.0).ok();
     // The flight controller's belief against the truth at its time stamps.
     let ekf_pairs = traj::associate(&gt, &ekf, 0.011);
     let ekf_rms = rms_error(ekf_pairs.iter().map(|&(i, j)| {
@@ -297,14 +290,11 @@ fn write_outputs(
                 .map(|sp| (s.t, (s.position - sp).xy().norm()))
         })
         .collect();
-    let nav_err: Vec<(f64, f64)> = pairs
+    let nav_err: Vec<(f64, f64)> = nav
+        .stamps
         .iter()
-        .map(|&(i, j)| {
-            (
-                gt.stamps[i],
-                (gt.poses[i].translation.vector - nav.poses[j].translation.vector).norm(),
-            )
-        })
+        .zip(g.iter().zip(&e))
+        .map(|(t, (g, e))| (*t, (g - e).norm()))
         .collect();
     let spans: Vec<plot::Span> = scene
         .faults
