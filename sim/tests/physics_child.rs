@@ -4,7 +4,6 @@
 mod physics_common;
 
 use std::io::Write;
-use std::os::unix::fs::PermissionsExt;
 use std::time::{Duration, Instant};
 
 use physics_common::{FRAME_US, hovering, room};
@@ -85,14 +84,24 @@ fn a_missing_interpreter_says_how_to_get_one() {
 }
 
 /// An executable shell script in a fresh temp folder, standing in for the interpreter.
+/// Writes an executable script as a stand-in interpreter. A child `sh` writes it, so that the
+/// write descriptor never exists in this multi-threaded process: a sibling test forking at the
+/// wrong moment would inherit it and make our exec fail with ETXTBSY ("Text file busy").
 fn fake_python(name: &str, body: &str) -> (std::path::PathBuf, std::path::PathBuf) {
     let dir = std::env::temp_dir().join(format!("vobench-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let script = dir.join("python");
-    let mut f = std::fs::File::create(&script).unwrap();
-    writeln!(f, "#!/bin/sh\n{body}").unwrap();
-    drop(f);
-    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let mut sh = std::process::Command::new("sh")
+        .arg("-c")
+        .arg("cat > \"$0\" && chmod 755 \"$0\"")
+        .arg(&script)
+        .stdin(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = sh.stdin.take().unwrap();
+    writeln!(stdin, "#!/bin/sh\n{body}").unwrap();
+    drop(stdin);
+    assert!(sh.wait().unwrap().success(), "could not write {script:?}");
     (dir, script)
 }
 
