@@ -8,6 +8,8 @@
 
 use std::collections::VecDeque;
 use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
@@ -36,14 +38,37 @@ pub enum NavSource {
     Truth,
 }
 
+/// Called about every sim second with the sim time, for a progress bar.
+pub type ProgressFn = Arc<dyn Fn(f64) + Send + Sync>;
+
 /// How to fly.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct LoopOptions {
     pub nav: NavSource,
     pub seed: u64,
     pub duration: f64,
-    /// Called about every sim second with the sim time, for a progress bar.
-    pub progress: Option<fn(f64)>,
+    pub progress: Option<ProgressFn>,
+    /// Set from outside (Ctrl-C) to end the run at the next physics step; what was recorded
+    /// up to then is kept and the run reports itself interrupted.
+    pub cancel: Option<Arc<AtomicBool>>,
+}
+
+impl LoopOptions {
+    pub fn new(nav: NavSource, seed: u64, duration: f64) -> LoopOptions {
+        LoopOptions {
+            nav,
+            seed,
+            duration,
+            progress: None,
+            cancel: None,
+        }
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+    }
 }
 
 /// Everything a run recorded, kept even when the run fails part-way.
@@ -68,6 +93,8 @@ pub struct Recording {
     pub armed_ever: bool,
     pub sim_time: f64,
     pub wall_s: f64,
+    /// The run was stopped from outside (Ctrl-C) before its end.
+    pub interrupted: bool,
     pub vo_resets: u32,
     pub vo_frames: u64,
     pub vo_tracked_frames: u64,
@@ -343,13 +370,21 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             .answer()
             .map_err(|e| anyhow!("physics backend: {e}"))?;
         if t >= next_progress {
-            if let Some(p) = opts.progress {
+            if let Some(p) = &opts.progress {
                 p(t);
             }
             next_progress += 1.0;
         }
+        if opts.cancelled() {
+            rec.interrupted = true;
+            rec.events.push((t, "interrupted".into()));
+            break;
+        }
+        // The run ends at its duration, a second after landing, or a second after a crash
+        // (what follows a crash measures nothing a user needs).
         if t_us >= duration_us
             || (mission.is_done() && mission.landed_at().is_some_and(|l| t > l + 1.0))
+            || rec.collision.as_ref().is_some_and(|(c, _)| t > c + 1.0)
         {
             break;
         }

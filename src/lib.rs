@@ -7,5 +7,8 @@ pub mod cmd;
 pub mod dataset;
 pub mod metrics;
 pub mod mission;
+pub mod outcome;
 pub mod plot;
+pub mod progress;
+pub mod suite;
 pub mod traj;

@@ -26,6 +26,8 @@ struct Cli {
 enum Command {
     /// Fly a scene with VO in the loop and write metrics, trajectories and a plot.
     Run(cmd::run::RunArgs),
+    /// Fly many scenes in parallel; table, Markdown report, JUnit XML, baseline comparison.
+    Suite(cmd::suite::SuiteArgs),
     /// Render a scene's camera frames along its mission: one PNG or a EuRoC sequence.
     Render(cmd::render::RenderArgs),
     /// Run the VO on a recorded sequence (EuRoC, TUM RGB-D, KITTI, or a video) and score it.
@@ -38,6 +40,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Run(a) => cmd::run::run(a),
+        Command::Suite(a) => cmd::suite::run(a),
         Command::Render(a) => cmd::render::run(a).map(|()| ExitCode::SUCCESS),
         Command::Vo(a) => cmd::vo::run(a).map(|()| ExitCode::SUCCESS),
         Command::Check(a) => cmd::check::run(a),

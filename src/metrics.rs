@@ -107,6 +107,54 @@ impl VoHonesty {
     }
 }
 
+/// How the VO answered one fault that blinds the camera (lights off, blackout, frozen image).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultResponse {
+    pub kind: String,
+    pub at_s: f64,
+    /// When the fault ends; `None` when it lasts to the end.
+    pub until_s: Option<f64>,
+    /// Seconds from the fault to the first frame claiming no pose; `None`: never reported.
+    pub detect_s: Option<f64>,
+    /// Seconds from the fault's end to the first frame claiming a pose again.
+    pub recover_s: Option<f64>,
+}
+
+/// The faults of a scene that take the VO's sight away.
+pub fn blinds_the_camera(f: &scenes::Fault) -> bool {
+    matches!(f.kind(), "lights_off" | "camera_blackout" | "camera_freeze")
+}
+
+/// Loss detection and recovery after each blinding fault, from the VO's per-frame samples.
+pub fn fault_responses(faults: &[scenes::Fault], samples: &[VoSample]) -> Vec<FaultResponse> {
+    faults
+        .iter()
+        .filter(|f| blinds_the_camera(f))
+        .map(|f| {
+            let at = f.at();
+            let until = f.duration().map(|d| at + d);
+            let detect = samples
+                .iter()
+                .filter(|s| s.t >= at && until.is_none_or(|u| s.t < u))
+                .find(|s| !s.tracking)
+                .map(|s| s.t - at);
+            let recover = until.and_then(|u| {
+                samples
+                    .iter()
+                    .find(|s| s.t >= u && s.tracking)
+                    .map(|s| s.t - u)
+            });
+            FaultResponse {
+                kind: f.kind().to_string(),
+                at_s: at,
+                until_s: until,
+                detect_s: detect,
+                recover_s: recover,
+            }
+        })
+        .collect()
+}
+
 /// Mean and 99th percentile of a list of milliseconds (0 for an empty list).
 pub fn mean_p99(ms: &[f64]) -> (f64, f64) {
     if ms.is_empty() {
@@ -192,6 +240,37 @@ mod tests {
         let l = VoHonesty::from_samples(&[liar]);
         assert_eq!(l.within_3sigma_fraction, 0.0);
         assert!(l.nees_mean > 1000.0);
+    }
+
+    #[test]
+    fn loss_is_timed_from_the_fault() {
+        let faults: Vec<scenes::Fault> = toml::from_str::<toml::Table>(
+            "[[f]]\nkind = \"camera_blackout\"\nat = 1.0\nduration = 1.0\n[[f]]\nkind = \"wind\"\nat = 0.0\nvelocity = [1.0, 0.0, 0.0]\n",
+        )
+        .unwrap()["f"]
+            .clone()
+            .try_into()
+            .unwrap();
+        let s = |t: f64, tracking: bool| VoSample {
+            t,
+            position: Vector3::zeros(),
+            truth: Vector3::zeros(),
+            covariance: Matrix3::identity(),
+            quality: if tracking { 50 } else { 0 },
+            tracking,
+        };
+        let samples: Vec<VoSample> = (0..40)
+            .map(|k| {
+                let t = k as f64 / 10.0;
+                s(t, !(1.3..2.5).contains(&t))
+            })
+            .collect();
+        let r = fault_responses(&faults, &samples);
+        assert_eq!(r.len(), 1, "wind does not blind the camera: {r:?}");
+        assert!((r[0].detect_s.unwrap() - 0.3).abs() < 1e-9, "{r:?}");
+        assert!((r[0].recover_s.unwrap() - 0.5).abs() < 1e-9, "{r:?}");
+        let all_tracking: Vec<VoSample> = (0..40).map(|k| s(k as f64 / 10.0, true)).collect();
+        assert_eq!(fault_responses(&faults, &all_tracking)[0].detect_s, None);
     }
 
     #[test]

@@ -1,0 +1,342 @@
+//! A run's outcome: from what the loop recorded, the verdict against the scene's pass criteria
+//! and the files `run` writes — `metrics.json`, `gt.tum`, `vo.tum`, `ekf.tum`, `plot.png`,
+//! `run.log`. `run` and `suite` share it, so a scene scores the same either way.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use serde_json::json;
+
+use crate::closed_loop::{self, LoopOptions, NavSource, Recording};
+use crate::metrics::{Hold, VoHonesty, fault_responses, mean_p99, rms_error};
+use crate::plot;
+use crate::traj::{self, Trajectory};
+
+/// What a run came to.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The whole `metrics.json`.
+    pub metrics: serde_json::Value,
+    pub passed: bool,
+    /// Each failed pass criterion (or the run's error), as the report prints it.
+    pub failures: Vec<String>,
+    /// One line for the terminal.
+    pub summary: String,
+    pub interrupted: bool,
+}
+
+/// Fly `scene` with the stand-in and write every output into `out`. A run that fails part-way
+/// is an outcome with `passed: false`, not an error: its files are still written. Only failing
+/// to write the files is an error.
+pub fn fly_and_report(scene: &scenes::Scenario, opts: &LoopOptions, out: &Path) -> Result<Outcome> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let (rec, error) = match closed_loop::fly_standin(scene, opts) {
+        Ok(r) => (r, None),
+        Err(b) => {
+            let (e, r) = *b;
+            (r, Some(e))
+        }
+    };
+    write_outputs(scene, "standin", opts, &rec, error.as_ref(), out)
+}
+
+fn trajectory(poses: &[(f64, Isometry3<f64>)]) -> Trajectory {
+    let mut t = Trajectory::default();
+    for (s, p) in poses {
+        t.push(*s, *p);
+    }
+    t
+}
+
+/// Write every output and return the verdict.
+fn write_outputs(
+    scene: &scenes::Scenario,
+    autopilot: &str,
+    opts: &LoopOptions,
+    rec: &Recording,
+    error: Option<&anyhow::Error>,
+    out: &Path,
+) -> Result<Outcome> {
+    let gt = trajectory(&rec.gt);
+    let nav = trajectory(&rec.nav);
+    let ekf = trajectory(
+        &rec.ekf
+            .iter()
+            .map(|(t, p)| {
+                (
+                    *t,
+                    Isometry3::from_parts(Translation3::from(*p), UnitQuaternion::identity()),
+                )
+            })
+            .collect::<Vec<_>>(),
+    );
+    gt.write_tum(&out.join("gt.tum"))?;
+    nav.write_tum(&out.join("vo.tum"))?;
+    ekf.write_tum(&out.join("ekf.tum"))?;
+
+    let hold = Hold::from_samples(&rec.truth).unwrap_or_default();
+    let honesty = VoHonesty::from_samples(&rec.vo_samples);
+    // The delivered estimate against the truth at its own capture time (recorded in pairs,
+    // so no association by time stamp), raw and SE(3)-aligned.
+    let gp = &rec.nav_truth;
+    let ep = &nav.poses;
+    let g: Vec<_> = gp.iter().map(|p| p.translation.vector).collect();
+    let e: Vec<_> = ep.iter().map(|p| p.translation.vector).collect();
+    let ate = traj::ate(&g, &e, traj::Alignment::Se3).map(|a| a.rmse).ok();
+    let drift_pct = traj::drift_pct(gp, ep, 1.0).ok();
+    // The flight controller's belief against the truth at its time stamps.
+    let ekf_pairs = traj::associate(&gt, &ekf, 0.011);
+    let ekf_rms = rms_error(ekf_pairs.iter().map(|&(i, j)| {
+        (
+            gt.poses[i].translation.vector,
+            ekf.poses[j].translation.vector,
+        )
+    }));
+    let (vo_mean, vo_p99) = mean_p99(&rec.vo_ms);
+    let (render_mean, _) = mean_p99(&rec.render_ms);
+
+    // The verdict.
+    let p = &scene.pass;
+    let mut failures: Vec<String> = Vec::new();
+    if let Some(e) = error {
+        failures.push(format!("run failed at t = {:.2} s: {e:#}", rec.sim_time));
+    }
+    if rec.interrupted {
+        failures.push(format!("interrupted at t = {:.2} s", rec.sim_time));
+    }
+    let mut check = |name: &str, value: f64, limit: Option<f64>, worse_if_above: bool| {
+        if let Some(l) = limit {
+            let bad = if worse_if_above { value > l } else { value < l };
+            if bad || !value.is_finite() {
+                failures.push(format!("{name} = {value:.4} (limit {l})"));
+            }
+        }
+    };
+    check("hold.drift_rms_m", hold.drift_rms_m, p.hold_drift_rms, true);
+    check("hold.drift_max_m", hold.drift_max_m, p.hold_drift_max, true);
+    check(
+        "hold.vertical_rms_m",
+        hold.vertical_rms_m,
+        p.vertical_rms,
+        true,
+    );
+    check(
+        "vo.ate_rmse_m",
+        ate.unwrap_or(f64::INFINITY),
+        p.vo_ate_rmse,
+        true,
+    );
+    let tracked_fraction = if rec.vo_frames > 0 {
+        rec.vo_tracked_frames as f64 / rec.vo_frames as f64
+    } else {
+        1.0
+    };
+    if opts.nav == NavSource::Vo {
+        check(
+            "vo.tracked_fraction",
+            tracked_fraction,
+            p.min_tracked_fraction,
+            false,
+        );
+        check(
+            "vo.resets",
+            rec.vo_resets as f64,
+            p.max_vo_resets.map(f64::from),
+            true,
+        );
+    }
+    let responses = if opts.nav == NavSource::Vo {
+        fault_responses(&scene.faults, &rec.vo_samples)
+    } else {
+        Vec::new()
+    };
+    if let Some(limit) = p.max_loss_detect_time {
+        for r in &responses {
+            match r.detect_s {
+                Some(d) if d <= limit => {}
+                Some(d) => failures.push(format!(
+                    "VO reported the loss {d:.2} s after {} at t = {:.1} s (limit {limit} s)",
+                    r.kind, r.at_s
+                )),
+                None if r.at_s < rec.sim_time => failures.push(format!(
+                    "VO never reported the loss after {} at t = {:.1} s",
+                    r.kind, r.at_s
+                )),
+                None => {}
+            }
+        }
+    }
+    let loss_detect_max = responses
+        .iter()
+        .filter_map(|r| r.detect_s)
+        .fold(None, |m: Option<f64>, d| Some(m.map_or(d, |m| m.max(d))));
+    if p.no_collision
+        && let Some((t, what)) = &rec.collision
+    {
+        failures.push(format!("collision with {what} at t = {t:.2} s"));
+    }
+    if !rec.armed_ever {
+        let why = rec
+            .events
+            .iter()
+            .find(|(_, e)| e.contains("PreArm") || e.contains("refused"))
+            .map_or("no reason given".to_string(), |(t, e)| {
+                format!("{e} at t = {t:.2} s")
+            });
+        failures.push(format!("the flight controller never armed ({why})"));
+    }
+    if p.must_land && rec.landed_at.is_none() {
+        failures.push("the drone did not land".into());
+    }
+    if hold.duration_s == 0.0 && (p.hold_drift_rms.is_some() || p.hold_drift_max.is_some()) {
+        failures.push("no hold phase was flown, so hold drift could not be measured".into());
+    }
+    let passed = failures.is_empty();
+
+    let metrics = json!({
+        "scene": scene.name,
+        "autopilot": autopilot,
+        "flight_controller": rec.flight_controller,
+        "nav": match opts.nav { NavSource::Vo => "vo", NavSource::Truth => "truth" },
+        "seed": opts.seed,
+        "passed": passed,
+        "failures": failures,
+        "sim_duration_s": rec.sim_time,
+        "hold": hold,
+        "vo": {
+            "ate_rmse_m": ate,
+            "drift_pct": drift_pct,
+            "error_rms_m": honesty.error_rms_m,
+            "frames": rec.vo_frames,
+            "tracked_fraction": tracked_fraction,
+            "resets": rec.vo_resets,
+            "nees_mean": honesty.nees_mean,
+            "within_3sigma_fraction": honesty.within_3sigma_fraction,
+            "estimates_delivered": nav.len(),
+            "loss_detect_max_s": loss_detect_max,
+        },
+        "faults": responses,
+        "ekf": { "error_rms_m": ekf_rms, "samples": ekf.len() },
+        "collision": rec.collision.as_ref().map(|(t, w)| json!({"t_s": t, "with": w})),
+        "landed_at_s": rec.landed_at,
+        "interrupted": rec.interrupted,
+        "timing": {
+            "wall_s": rec.wall_s,
+            "realtime_factor": if rec.wall_s > 0.0 { rec.sim_time / rec.wall_s } else { 0.0 },
+            "vo_ms_per_frame_mean": vo_mean,
+            "vo_ms_per_frame_p99": vo_p99,
+            "render_ms_per_frame_mean": render_mean,
+            "adapter": rec.adapter,
+        },
+    });
+    std::fs::write(
+        out.join("metrics.json"),
+        serde_json::to_string_pretty(&metrics)? + "\n",
+    )?;
+
+    let mut log = String::new();
+    for (t, e) in &rec.events {
+        log.push_str(&format!("{t:9.3} {e}\n"));
+    }
+    std::fs::write(out.join("run.log"), log)?;
+
+    // The plot: paths top-down; drift and nav error over time; faults shaded.
+    let xy = |t: &Trajectory| {
+        t.poses
+            .iter()
+            .map(|p| (p.translation.x, p.translation.y))
+            .collect()
+    };
+    let drift: Vec<(f64, f64)> = rec
+        .truth
+        .iter()
+        .filter_map(|s| {
+            s.hold_setpoint
+                .map(|sp| (s.t, (s.position - sp).xy().norm()))
+        })
+        .collect();
+    let nav_err: Vec<(f64, f64)> = nav
+        .stamps
+        .iter()
+        .zip(g.iter().zip(&e))
+        .map(|(t, (g, e))| (*t, (g - e).norm()))
+        .collect();
+    let spans: Vec<plot::Span> = scene
+        .faults
+        .iter()
+        .map(|f| plot::Span {
+            label: f.kind().to_string(),
+            from: f.at(),
+            to: f.duration().map_or(rec.sim_time, |d| f.at() + d),
+        })
+        .collect();
+    plot::run_plot(
+        &out.join("plot.png"),
+        &format!(
+            "{} — {} — nav {} — {}",
+            scene.name,
+            if passed { "PASS" } else { "FAIL" },
+            if opts.nav == NavSource::Vo {
+                "vo"
+            } else {
+                "truth"
+            },
+            rec.flight_controller
+        ),
+        &[
+            plot::Series {
+                name: "truth",
+                color: plot::TRUTH,
+                points: xy(&gt),
+            },
+            plot::Series {
+                name: "nav estimate",
+                color: plot::VO,
+                points: xy(&nav),
+            },
+            plot::Series {
+                name: "flight controller",
+                color: plot::EKF,
+                points: xy(&ekf),
+            },
+        ],
+        "hold drift and nav error (m)",
+        &[
+            plot::Series {
+                name: "hold drift (horizontal)",
+                color: plot::TRUTH,
+                points: drift,
+            },
+            plot::Series {
+                name: "nav error",
+                color: plot::VO,
+                points: nav_err,
+            },
+        ],
+        &spans,
+    )?;
+    let summary = format!(
+        "{}: {} — hold drift {:.3} m RMS ({:.3} max, {:.3} vertical RMS) over {:.0} s; nav error {:.3} m RMS; FC error {:.3} m RMS; {:.1}× real time",
+        scene.name,
+        if passed { "PASS" } else { "FAIL" },
+        hold.drift_rms_m,
+        hold.drift_max_m,
+        hold.vertical_rms_m,
+        hold.duration_s,
+        honesty.error_rms_m.max(ate.unwrap_or(0.0)),
+        ekf_rms,
+        if rec.wall_s > 0.0 {
+            rec.sim_time / rec.wall_s
+        } else {
+            0.0
+        }
+    );
+    Ok(Outcome {
+        metrics,
+        passed,
+        failures,
+        summary,
+        interrupted: rec.interrupted,
+    })
+}

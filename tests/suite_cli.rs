@@ -1,0 +1,188 @@
+//! `vobench suite`: table, reports, JUnit, baseline gate, shards and their merge — on short
+//! truth-nav flights (the loop without the VO), so the gate itself is tested cheaply.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// A copy of a committed scene, shortened to `hold_s` of hold, under a new name.
+fn short_scene(dir: &Path, from: &str, name: &str, hold_s: f64) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("scenes").join(from)).unwrap();
+    let mut t: toml::Table = text.parse().unwrap();
+    t.insert("name".into(), name.into());
+    t.insert("duration".into(), (hold_s + 8.0).into());
+    for step in t["mission"].as_array_mut().unwrap() {
+        let s = step.as_table_mut().unwrap();
+        if s["action"].as_str() == Some("hold") {
+            s.insert("duration".into(), hold_s.into());
+        }
+    }
+    let p = dir.join(format!("{name}.toml"));
+    std::fs::write(&p, toml::to_string(&t).unwrap()).unwrap();
+    p
+}
+
+fn suite(args: &[&str], extra: &[&Path]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_vobench"));
+    c.arg("suite").args(args);
+    for p in extra {
+        c.arg(p);
+    }
+    c.output().unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn the_suite_reports_gates_on_the_baseline_and_merges_shards() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let a = short_scene(d, "office_hover.toml", "hover_a", 6.0);
+    let b = short_scene(d, "white_room.toml", "white_b", 4.0);
+    let base = d.join("baseline.json");
+    let full = d.join("full");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let common = ["--nav", "truth", "--jobs", "2", "--baseline"];
+
+    // First run takes the baseline.
+    let o = suite(
+        &[
+            &common[..],
+            &[&s(&base), "--out", &s(&full), "--update-baseline"],
+        ]
+        .concat(),
+        &[&a, &b],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(base.is_file());
+    for f in [
+        "suite.json",
+        "report.md",
+        "junit.xml",
+        "hover_a/plot.png",
+        "white_b/metrics.json",
+    ] {
+        assert!(full.join(f).is_file(), "{f} missing: {}", text(&o));
+    }
+    let report = std::fs::read_to_string(full.join("report.md")).unwrap();
+    assert!(report.contains("| hover_a | PASS |"), "{report}");
+    assert!(report.contains("](hover_a/plot.png)"), "{report}");
+    let junit = std::fs::read_to_string(full.join("junit.xml")).unwrap();
+    assert!(junit.contains("tests=\"2\" failures=\"0\""), "{junit}");
+
+    // The same flights against it: OK.
+    let again = d.join("again");
+    let o = suite(
+        &[&common[..], &[&s(&base), "--out", &s(&again)]].concat(),
+        &[&a, &b],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("0 regressions → OK"), "{}", text(&o));
+
+    // A baseline that says hover_a once held ten times tighter (and allows no absolute slack):
+    // the same flight now regresses, and
+    // the message names the scene, the metric, and the old and new values.
+    let mut bl: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&base).unwrap()).unwrap();
+    let was = bl["scenes"]["hover_a"]["metrics"]["hold.drift_rms_m"]
+        .as_f64()
+        .unwrap();
+    bl["scenes"]["hover_a"]["metrics"]["hold.drift_rms_m"] = serde_json::json!(was / 10.0);
+    bl["tolerances"]["hold.drift_rms_m"]["abs"] = serde_json::json!(0.0);
+    let tight = d.join("tight.json");
+    std::fs::write(&tight, bl.to_string()).unwrap();
+    let o = suite(
+        &[&common[..], &[&s(&tight), "--out", &s(&d.join("tight"))]].concat(),
+        &[&a, &b],
+    );
+    assert!(!o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("regression: hover_a: hold.drift_rms_m"),
+        "no regression named: {t}"
+    );
+    let junit = std::fs::read_to_string(d.join("tight/junit.xml")).unwrap();
+    assert!(
+        junit.contains("failures=\"1\"") && junit.contains("hold.drift_rms_m"),
+        "{junit}"
+    );
+
+    // Two shards, merged, give the full run's results.
+    let mut parts = Vec::new();
+    for i in 1..=2 {
+        let out = d.join(format!("shard{i}"));
+        let shard = format!("{i}/2");
+        let o = suite(
+            &[
+                &common[..],
+                &[&s(&base), "--out", &s(&out), "--shard", &shard],
+            ]
+            .concat(),
+            &[&a, &b],
+        );
+        assert!(o.status.success(), "{}", text(&o));
+        parts.push(out.join("suite.json"));
+    }
+    let merged = d.join("merged");
+    let o = suite(
+        &[
+            &common[..2],
+            &["--baseline", &s(&base), "--out", &s(&merged), "--merge"],
+        ]
+        .concat(),
+        &[&parts[0], &parts[1]],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let read = |p: &Path| -> serde_json::Value {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        for sc in v["scenes"].as_array_mut().unwrap() {
+            sc["metrics"].as_object_mut().unwrap().remove("timing");
+            sc.as_object_mut().unwrap().remove("out_dir");
+        }
+        v
+    };
+    assert_eq!(
+        read(&merged.join("suite.json")),
+        read(&full.join("suite.json")),
+        "merged shards differ from the full suite"
+    );
+}
+
+#[test]
+fn a_scene_that_does_not_load_fails_the_suite_and_names_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "name = \"bad\"\nseed = 1\nduration = 10.0\nwheels = 4\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let base = dir.path().join("b.json");
+    let o = suite(
+        &[
+            "--nav",
+            "truth",
+            "--out",
+            out.to_str().unwrap(),
+            "--baseline",
+            base.to_str().unwrap(),
+            "--update-baseline",
+        ],
+        &[&bad],
+    );
+    // Not even --update-baseline accepts a scene that does not load.
+    let t = text(&o);
+    assert!(!o.status.success(), "{t}");
+    assert!(t.contains("bad.toml:4") && t.contains("wheels"), "{t}");
+    assert!(t.contains("ERROR"), "{t}");
+    let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    assert!(junit.contains("failures=\"1\""), "{junit}");
+}
