@@ -108,7 +108,12 @@ def main():
                 if len(matches) >= 8:
                     p1 = np.float32([prev_kp[m.queryIdx].pt for m in matches])
                     p2 = np.float32([kp[m.trainIdx].pt for m in matches])
-                    e, mask = cv2.findEssentialMat(p1, p2, k, method=cv2.RANSAC, prob=0.999, threshold=1.0)
+                    try:
+                        e, mask = cv2.findEssentialMat(p1, p2, k, method=cv2.RANSAC, prob=0.999, threshold=1.0)
+                    except cv2.error:
+                        # Degenerate matches (a camera standing still) make OpenCV's solver
+                        # assert; the frame counts as failed and the pose is held.
+                        e = None
                     if e is not None and e.shape == (3, 3):
                         _, r, t, _ = cv2.recoverPose(e, p1, p2, k, mask=mask)
                         s = np.linalg.norm(gt[i] - gt[i - 1]) if a.scale == "gt" else 1.0

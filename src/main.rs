@@ -32,6 +32,8 @@ enum Command {
     Render(cmd::render::RenderArgs),
     /// Run the VO on a recorded sequence (EuRoC, TUM RGB-D, KITTI, or a video) and score it.
     Vo(cmd::vo::VoArgs),
+    /// Measure render, VO (beside the OpenCV peer), physics and closed-loop speed here.
+    Bench(cmd::bench::BenchArgs),
     /// Check scene files: prints `ok` per file or every error with file, line and key.
     Check(cmd::check::CheckArgs),
 }
@@ -44,6 +46,7 @@ fn main() -> ExitCode {
         Command::Render(a) => cmd::render::run(a).map(|()| ExitCode::SUCCESS),
         Command::Vo(a) => cmd::vo::run(a).map(|()| ExitCode::SUCCESS),
         Command::Check(a) => cmd::check::run(a),
+        Command::Bench(a) => cmd::bench::run(a).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

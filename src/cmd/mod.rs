@@ -1,5 +1,6 @@
 //! One module per `vobench` subcommand.
 
+pub mod bench;
 pub mod check;
 pub mod render;
 pub mod run;

@@ -236,17 +236,19 @@ pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
     })
 }
 
-struct Scores {
-    ate_se3: f64,
-    ate_sim3: f64,
-    rpe: f64,
-    drift: f64,
-    scale: f64,
-    matched: usize,
+/// An estimate scored against ground truth (associated by time stamp within 10 ms).
+pub struct Scores {
+    pub ate_se3: f64,
+    pub ate_sim3: f64,
+    pub rpe: f64,
+    pub drift: f64,
+    pub scale: f64,
+    pub matched: usize,
     aligned: Vec<Vector3<f64>>,
 }
 
-fn score(gt: &Trajectory, est: &Trajectory, metric: bool) -> Result<Scores> {
+/// Score `est` against `gt`; `metric`: the estimate claims metric scale.
+pub fn score(gt: &Trajectory, est: &Trajectory, metric: bool) -> Result<Scores> {
     let pairs = traj::associate(gt, est, 0.01);
     if pairs.len() < 3 {
         bail!(

@@ -1,0 +1,272 @@
+//! `vobench bench`: the speed figures of DESIGN.md's performance budget, measured on this
+//! machine in one run, each beside a peer measured in the same run where there is one — the
+//! renderer at two sizes, our VO against the tutorial's OpenCV pipeline on the very same frames
+//! (rendered office frames and the real KITTI snippet), MuJoCo physics, and the closed loop.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+
+use anyhow::{Context, Result, bail};
+use serde_json::{Value, json};
+
+use super::render::RenderArgs;
+use super::vo::{VoArgs, evaluate, score};
+use crate::closed_loop::{LoopOptions, NavSource};
+use crate::outcome;
+use crate::traj::Trajectory;
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Write the figures here as JSON.
+    #[arg(long, default_value = "out/bench.json")]
+    pub out: PathBuf,
+    /// Frames rendered per renderer figure.
+    #[arg(long, default_value_t = 120)]
+    pub render_frames: u32,
+    /// Frames of office_tour rendered for the VO comparison.
+    #[arg(long, default_value_t = 300)]
+    pub vo_frames: u32,
+    /// Sim seconds of office_hover flown for the loop's real-time factor.
+    #[arg(long, default_value_t = 10.0)]
+    pub loop_seconds: f64,
+    /// The real KITTI snippet [default: ../shared/data/kitti-snippet beside the project].
+    #[arg(long)]
+    pub kitti: Option<PathBuf>,
+}
+
+fn scene(name: &str) -> Result<scenes::Scenario> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenes")
+        .join(format!("{name}.toml"));
+    scenes::load_file(&p).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+fn python() -> Result<PathBuf> {
+    sim::physics::find_python().map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// Our VO and the OpenCV peer on one sequence: ms per frame and Sim(3)-aligned ATE for both.
+fn vo_pair(seq: &Path, work: &Path) -> Result<Value> {
+    let ours = evaluate(&VoArgs {
+        sequence: seq.to_owned(),
+        calib: None,
+        groundtruth: None,
+        out: work.join("ours"),
+        seed: 0,
+        max_frames: None,
+    })?;
+    let gt = ours
+        .groundtruth
+        .clone()
+        .context("the sequence has no ground truth")?;
+    let peer_tum = work.join("opencv.tum");
+    let peer_json = work.join("opencv.json");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/opencv_vo.py");
+    let out = Command::new(python()?)
+        .arg(&script)
+        .arg(seq)
+        .arg("--out")
+        .arg(&peer_tum)
+        .args(["--scale", "gt", "--json"])
+        .arg(&peer_json)
+        .output()
+        .with_context(|| format!("running {}", script.display()))?;
+    if !out.status.success() {
+        bail!(
+            "the OpenCV peer failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let peer: Value = serde_json::from_str(&std::fs::read_to_string(&peer_json)?)?;
+    let peer_est = Trajectory::read_tum(&peer_tum)?;
+    let peer_score = score(&gt, &peer_est, false)?;
+    let ours_ms = ours.metrics["timing"]["vo_ms_per_frame_mean"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    let ours_ate = ours.metrics["vo"]["ate_sim3_rmse_m"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    let peer_ms = peer["ms_per_frame_mean"].as_f64().unwrap_or(f64::NAN);
+    Ok(json!({
+        "frames": ours.metrics["vo"]["frames"],
+        "vo_klt_ms": ours_ms,
+        "vo_klt_ate_m": ours_ate,
+        "vo_klt_tracked_fraction": ours.metrics["vo"]["tracked_fraction"],
+        "opencv_seed_ms": peer_ms,
+        "opencv_seed_ate_m": peer_score.ate_sim3,
+        "speed_ratio": peer_ms / ours_ms,
+        "ate_ratio": ours_ate / peer_score.ate_sim3,
+    }))
+}
+
+pub fn run(args: &BenchArgs) -> Result<()> {
+    let work = tempfile::tempdir()?;
+    let mut m = serde_json::Map::new();
+    let gpu = Arc::new(sim::render::Gpu::new()?);
+    m.insert("adapter".into(), json!(gpu.adapter_info()));
+    m.insert(
+        "cores".into(),
+        json!(std::thread::available_parallelism().map_or(1, |n| n.get())),
+    );
+    m.insert("build".into(), json!(crate::suite::build_profile()));
+
+    eprintln!(
+        "bench: renderer ({} frames at each size) …",
+        args.render_frames
+    );
+    let r = sim::render::bench_render(
+        Arc::clone(&gpu),
+        &scene("office_hover")?,
+        args.render_frames,
+    )?;
+    m.insert("render_ms_640x480".into(), json!(r.render_ms_640x480));
+    m.insert("render_ms_320x240".into(), json!(r.render_ms_320x240));
+    m.insert(
+        "render_ms_640x480_blocking".into(),
+        json!(r.render_ms_640x480_blocking),
+    );
+
+    eprintln!(
+        "bench: rendering {} office_tour frames for the VO …",
+        args.vo_frames
+    );
+    let seq = work.path().join("office_tour");
+    super::render::run(&RenderArgs {
+        scene: Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/office_tour.toml"),
+        out: seq.clone(),
+        frames: Some(args.vo_frames),
+        at: None,
+        // From take-off on: the first seconds on the ground show no motion to estimate.
+        start: 3.0,
+        quiet: true,
+    })?;
+    eprintln!("bench: our VO and the OpenCV peer on the rendered frames …");
+    let rendered = vo_pair(&seq, &work.path().join("vo_rendered"))?;
+    for k in [
+        "vo_klt_ms",
+        "vo_klt_ate_m",
+        "opencv_seed_ms",
+        "opencv_seed_ate_m",
+    ] {
+        m.insert(k.into(), rendered[k].clone());
+    }
+    m.insert("vo_orb_ms".into(), Value::Null);
+    m.insert("vo_rendered_office_tour".into(), rendered);
+    let kitti = args.kitti.clone().unwrap_or_else(|| {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/kitti-snippet")
+    });
+    if kitti.is_dir() {
+        eprintln!("bench: our VO and the OpenCV peer on the real KITTI snippet …");
+        m.insert(
+            "vo_kitti_snippet".into(),
+            vo_pair(&kitti, &work.path().join("vo_kitti"))?,
+        );
+    } else {
+        eprintln!("bench: no KITTI snippet at {}: skipped", kitti.display());
+    }
+
+    eprintln!("bench: MuJoCo physics …");
+    let p = sim::physics::bench_physics(
+        &scene("office_hover")?,
+        60_000,
+        1,
+        &sim::physics::ChildOptions::default(),
+    )?;
+    m.insert("physics_steps_per_s".into(), json!(p.steps_per_s));
+
+    eprintln!(
+        "bench: the closed loop, office_hover with VO, {} s …",
+        args.loop_seconds
+    );
+    let hover = scene("office_hover")?;
+    let opts = LoopOptions::new(NavSource::Vo, hover.seed, args.loop_seconds);
+    let o = outcome::fly_and_report(&hover, &opts, &work.path().join("loop"))?;
+    let t = &o.metrics["timing"];
+    let rtf = t["realtime_factor"].as_f64().unwrap_or(0.0);
+    let wall = t["wall_s"].as_f64().unwrap_or(0.0);
+    let frames = o.metrics["vo"]["frames"].as_f64().unwrap_or(0.0);
+    let render = t["render_ms_per_frame_mean"].as_f64().unwrap_or(0.0);
+    let vo = t["vo_ms_per_frame_mean"].as_f64().unwrap_or(0.0);
+    // Where a loop second goes: rendering and VO are timed per frame; the rest is physics,
+    // the stand-in and MAVLink.
+    let split = |ms: f64| {
+        if wall > 0.0 {
+            ms * frames / 1e3 / wall
+        } else {
+            0.0
+        }
+    };
+    m.insert("loop_realtime_factor".into(), json!(rtf));
+    m.insert(
+        "loop_time_split".into(),
+        json!({
+            "render": split(render),
+            "vo": split(vo),
+            "rest": 1.0 - split(render) - split(vo),
+        }),
+    );
+
+    let v = Value::Object(m);
+    if let Some(dir) = args.out.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(&args.out, serde_json::to_string_pretty(&v)? + "\n")
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    print!("{}", table(&v));
+    println!("figures: {}", args.out.display());
+    Ok(())
+}
+
+fn table(v: &Value) -> String {
+    let f = |k: &str| v[k].as_f64().map_or("–".into(), |x| format!("{x:.2}"));
+    let mut s = format!(
+        "adapter: {}   cores: {}   build: {}\n",
+        v["adapter"].as_str().unwrap_or("?"),
+        v["cores"],
+        v["build"].as_str().unwrap_or("?")
+    );
+    s += &format!(
+        "render 640×480        {:>8} ms/frame (blocking {} ms)\n",
+        f("render_ms_640x480"),
+        f("render_ms_640x480_blocking")
+    );
+    s += &format!(
+        "render 320×240        {:>8} ms/frame\n",
+        f("render_ms_320x240")
+    );
+    for (name, key) in [
+        ("rendered office_tour", "vo_rendered_office_tour"),
+        ("KITTI snippet", "vo_kitti_snippet"),
+    ] {
+        let p = &v[key];
+        if p.is_null() {
+            continue;
+        }
+        let g = |k: &str| p[k].as_f64().map_or("–".into(), |x| format!("{x:.3}"));
+        s += &format!(
+            "VO on {name} ({} frames): ours {} ms/frame, ATE {} m | OpenCV peer {} ms/frame, ATE {} m | speed ×{}, ATE ×{}\n",
+            p["frames"],
+            g("vo_klt_ms"),
+            g("vo_klt_ate_m"),
+            g("opencv_seed_ms"),
+            g("opencv_seed_ate_m"),
+            g("speed_ratio"),
+            g("ate_ratio"),
+        );
+    }
+    s += &format!(
+        "physics               {:>8} steps/s\n",
+        f("physics_steps_per_s")
+    );
+    let sp = &v["loop_time_split"];
+    s += &format!(
+        "closed loop           {:>8} × real time (render {:.0}%, VO {:.0}%, physics + FC + MAVLink {:.0}%)\n",
+        f("loop_realtime_factor"),
+        100.0 * sp["render"].as_f64().unwrap_or(0.0),
+        100.0 * sp["vo"].as_f64().unwrap_or(0.0),
+        100.0 * sp["rest"].as_f64().unwrap_or(0.0),
+    );
+    s += "ATE: Sim(3)-aligned for both; the peer takes each step's length from ground truth (the tutorial's scale source), ours has none.\n";
+    s
+}

@@ -1,0 +1,56 @@
+//! `vobench bench` runs end to end on tiny settings and writes every figure DESIGN.md lists, so
+//! the benchmark cannot rot between the sessions that record its numbers.
+
+use std::process::Command;
+
+#[test]
+fn bench_writes_every_figure_with_the_peer_beside_ours() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bench.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_vobench"))
+        .args([
+            "bench",
+            "--render-frames",
+            "4",
+            "--vo-frames",
+            "40",
+            "--loop-seconds",
+            "3",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(o.status.success(), "{text}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    for k in [
+        "render_ms_640x480",
+        "render_ms_320x240",
+        "vo_klt_ms",
+        "opencv_seed_ms",
+        "vo_klt_ate_m",
+        "opencv_seed_ate_m",
+        "physics_steps_per_s",
+        "loop_realtime_factor",
+    ] {
+        let x = v[k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{k} missing: {v:#}"));
+        assert!(x.is_finite() && x > 0.0, "{k} = {x}");
+    }
+    assert!(v["adapter"].as_str().is_some_and(|a| !a.is_empty()));
+    assert!(
+        v.get("vo_orb_ms").is_some(),
+        "vo_orb_ms must be listed (null until ORB exists)"
+    );
+    assert!(
+        text.contains("OpenCV peer") && text.contains("× real time"),
+        "{text}"
+    );
+}
