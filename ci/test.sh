@@ -18,3 +18,7 @@ step "cargo test --workspace"
 cargo test --workspace
 step "vobench check scenes/*.toml"
 cargo run -q -- check scenes/*.toml
+step "vobench suite scenes/ (VO in the loop, stand-in) against ci/drift-baseline.json"
+# Fails on a regression against the committed baseline, or on a scene failing its pass
+# criteria that the baseline does not know as failing. Reports: out/ci-suite/report.md, junit.xml.
+cargo run -q -- suite scenes --out out/ci-suite

@@ -83,7 +83,7 @@ fn the_suite_reports_gates_on_the_baseline_and_merges_shards() {
         &[&a, &b],
     );
     assert!(o.status.success(), "{}", text(&o));
-    assert!(text(&o).contains("0 regressions → OK"), "{}", text(&o));
+    assert!(text(&o).contains("suite OK: 2 scenes"), "{}", text(&o));
 
     // A baseline that says hover_a once held ten times tighter (and allows no absolute slack):
     // the same flight now regresses, and

@@ -144,23 +144,28 @@ pub fn table(results: &SuiteResults, findings: &[Finding]) -> String {
         let _ = writeln!(out, "{f}");
     }
     let v = Verdict::of(results, findings);
+    let known = findings
+        .iter()
+        .filter(|f| matches!(f, Finding::KnownFailure { .. }))
+        .count();
     let _ = writeln!(
         out,
-        "\nsuite: {} scenes, {} passed, {} failed, {} regressions{} → {}",
-        results.scenes.len(),
-        results.scenes.iter().filter(|r| r.passed).count(),
-        results.scenes.iter().filter(|r| !r.passed).count(),
-        v.regressions,
-        if results.interrupted {
-            ", INTERRUPTED"
-        } else {
-            ""
-        },
+        "\nsuite {}: {} scenes; {} meet their pass criteria, {} do not ({} known in the baseline); {} regressions{}",
         if v.ok() && !results.interrupted {
             "OK"
         } else {
             "FAILED"
-        }
+        },
+        results.scenes.len(),
+        results.scenes.iter().filter(|r| r.passed).count(),
+        results.scenes.iter().filter(|r| !r.passed).count(),
+        known,
+        v.regressions,
+        if results.interrupted {
+            "; INTERRUPTED"
+        } else {
+            ""
+        },
     );
     out
 }
