@@ -366,8 +366,9 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             }
         }
 
+        // Everything for this step is written; the stand-in reads it all before stepping.
         backend
-            .answer()
+            .answer_with_link_bytes(link.bytes_sent())
             .map_err(|e| anyhow!("physics backend: {e}"))?;
         if t >= next_progress {
             if let Some(p) = &opts.progress {

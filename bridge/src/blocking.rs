@@ -74,6 +74,11 @@ impl BlockingBridge {
         self.rt.block_on(self.inner.advance(now_us))
     }
 
+    /// Bytes written to the link so far ([`Bridge::bytes_sent`]).
+    pub fn bytes_sent(&self) -> u64 {
+        self.inner.bytes_sent()
+    }
+
     pub fn nav_stats(&self) -> NavStats {
         self.inner.nav_stats()
     }

@@ -93,6 +93,8 @@ pub(crate) struct Inner {
     pub(crate) events: broadcast::Sender<Telemetry>,
     sim: Mutex<SimSide>,
     tasks: Mutex<Vec<tokio::task::AbortHandle>>,
+    /// Bytes written to the link so far (see [`Bridge::bytes_sent`]).
+    bytes_sent: std::sync::atomic::AtomicU64,
 }
 
 /// The link to one flight controller. Cheap to clone; all clones share the connection.
@@ -134,6 +136,7 @@ impl Bridge {
                 events,
                 sim: Mutex::new(sim),
                 tasks: Mutex::new(Vec::new()),
+                bytes_sent: std::sync::atomic::AtomicU64::new(0),
             }),
         };
         // The reader ends when the link closes or the runtime shuts down.
@@ -211,12 +214,26 @@ impl Bridge {
             component_id: self.inner.cfg.component_id,
             sequence: 0,
         };
-        self.inner
+        let n = self
+            .inner
             .conn
             .send(&header, msg)
             .await
-            .map(|_| ())
-            .map_err(|e| BridgeError::Send(e.to_string()))
+            .map_err(|e| BridgeError::Send(e.to_string()))?;
+        self.inner
+            .bytes_sent
+            .fetch_add(n as u64, std::sync::atomic::Ordering::SeqCst);
+        Ok(())
+    }
+
+    /// Bytes written to the link since it connected. A lockstep simulation hands this count
+    /// to a flight controller it controls (the stand-in), which then reads MAVLink until it
+    /// has that many bytes before stepping: loopback delivery timing then cannot change what
+    /// a step sees.
+    pub fn bytes_sent(&self) -> u64 {
+        self.inner
+            .bytes_sent
+            .load(std::sync::atomic::Ordering::SeqCst)
     }
 
     /// Offer an estimate at sim time `now_us`: rate limit by capture time, then the fault

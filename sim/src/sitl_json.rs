@@ -445,6 +445,25 @@ impl SitlJsonBackend {
         }
     }
 
+    /// [`answer`](Self::answer), telling the flight controller how many MAVLink bytes the
+    /// bench has written to it so far (`"link_bytes"`, a key ArduPilot's parser skips). The
+    /// stand-in reads MAVLink until it has them before it steps, so what a step sees does not
+    /// depend on loopback delivery timing: the lockstep is deterministic.
+    pub fn answer_with_link_bytes(&mut self, link_bytes: u64) -> Result<(), SitlError> {
+        let Some(to) = self.pending.take() else {
+            return Ok(());
+        };
+        let text = std::str::from_utf8(&self.last_reply).unwrap_or_default();
+        let line = text.trim_end();
+        let tail = &text[line.len()..];
+        if let Some(body) = line.strip_suffix('}') {
+            let marked = format!("{body},\"link_bytes\":{link_bytes}}}{tail}");
+            self.last_reply.clear();
+            self.last_reply.extend_from_slice(marked.as_bytes());
+        }
+        self.send(to)
+    }
+
     fn send(&self, to: SocketAddr) -> Result<(), SitlError> {
         match self.socket.send_to(&self.last_reply, to) {
             Ok(_) => Ok(()),

@@ -22,7 +22,14 @@ pub struct MavlinkVehicle {
     component_id: u8,
     /// Frames that failed their CRC or named an unknown message.
     pub bad_frames: u64,
+    /// Bytes received from the current client.
+    received: u64,
+    /// Steps at which the bytes the simulation said it had sent did not all arrive in time.
+    pub late_steps: u64,
 }
+
+/// How long a step waits for MAVLink bytes the simulation says it has already written.
+const LINK_WAIT: Duration = Duration::from_secs(2);
 
 /// Length of the complete MAVLink frame at the start of `b`, `None` if more bytes are needed.
 fn frame_len(b: &[u8]) -> Option<usize> {
@@ -57,6 +64,8 @@ impl MavlinkVehicle {
             system_id,
             component_id,
             bad_frames: 0,
+            received: 0,
+            late_steps: 0,
         })
     }
 
@@ -96,7 +105,14 @@ impl MavlinkVehicle {
     /// Everything that has arrived since the last call, in order. A client that went away
     /// is replaced by the next one to connect (as SITL accepts a reconnect).
     pub fn poll(&mut self) -> Vec<(MavHeader, MavMessage)> {
+        self.poll_until(None)
+    }
+
+    /// [`poll`](Self::poll), but first wait (up to [`LINK_WAIT`]) until `until` bytes in all
+    /// have arrived from the client: the simulation's word for what it wrote before this step.
+    pub fn poll_until(&mut self, until: Option<u64>) -> Vec<(MavHeader, MavMessage)> {
         let mut closed = false;
+        let deadline = Instant::now() + LINK_WAIT;
         if let Some(s) = self.stream.as_mut() {
             let mut buf = [0u8; 8192];
             loop {
@@ -105,8 +121,21 @@ impl MavlinkVehicle {
                         closed = true;
                         break;
                     }
-                    Ok(n) => self.rx.extend_from_slice(&buf[..n]),
-                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                    Ok(n) => {
+                        self.rx.extend_from_slice(&buf[..n]);
+                        self.received += n as u64;
+                    }
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                        let short = until.is_some_and(|u| self.received < u);
+                        if !short {
+                            break;
+                        }
+                        if Instant::now() >= deadline {
+                            self.late_steps += 1;
+                            break;
+                        }
+                        std::thread::sleep(Duration::from_micros(50));
+                    }
                     Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                     Err(_) => {
                         closed = true;
@@ -118,6 +147,7 @@ impl MavlinkVehicle {
         if closed {
             self.stream = None;
             self.rx.clear();
+            self.received = 0;
         }
         if self.stream.is_none()
             && let Ok((s, _)) = self.listener.accept()

@@ -24,6 +24,9 @@ pub struct PhysicsState {
     pub attitude: UnitQuaternion<f64>,
     /// `rng_1`, m, if sent.
     pub range: Option<f64>,
+    /// `link_bytes`: MAVLink bytes the simulation has written to us before this state (see
+    /// `SitlJsonBackend::answer_with_link_bytes`); `None` from other simulators.
+    pub link_bytes: Option<u64>,
 }
 
 /// Encode a servo packet.
@@ -88,7 +91,9 @@ pub fn parse_state(text: &str) -> Result<PhysicsState, String> {
         return Err("physics reply lacks `quaternion` and `attitude`".into());
     };
     let range = v.get("rng_1").and_then(|r| r.as_f64());
+    let link_bytes = v.get("link_bytes").and_then(|r| r.as_u64());
     Ok(PhysicsState {
+        link_bytes,
         timestamp,
         gyro_frd,
         accel_body_frd,
@@ -108,6 +113,8 @@ pub struct SitlClient {
     last_timestamp: Option<f64>,
     give_up_after: Duration,
     buf: Vec<u8>,
+    /// Duplicate answers dropped (see [`SitlClient::step`]).
+    pub duplicates: u64,
 }
 
 impl SitlClient {
@@ -129,6 +136,7 @@ impl SitlClient {
             last_timestamp: None,
             give_up_after,
             buf: vec![0; 65536],
+            duplicates: 0,
         })
     }
 
@@ -147,6 +155,13 @@ impl SitlClient {
                     Ok((n, from)) if from == self.physics => {
                         let text = String::from_utf8_lossy(&self.buf[..n]);
                         let st = parse_state(&text).map_err(StandinError::Physics)?;
+                        // The physics' second answer to a frame we resent (its first came
+                        // late): taking it as the next frame's state would put us a step
+                        // behind the physics for the rest of the run.
+                        if self.last_timestamp == Some(st.timestamp) {
+                            self.duplicates += 1;
+                            continue;
+                        }
                         let dt = match self.last_timestamp {
                             None => 0.0,
                             Some(t) if st.timestamp > t => st.timestamp - t,
@@ -188,6 +203,43 @@ impl SitlClient {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn state(t: f64) -> String {
+        format!(
+            "\n{{\"timestamp\":{t},\"imu\":{{\"gyro\":[0,0,0],\"accel_body\":[0,0,-9.8]}},\"position\":[0,0,0],\"velocity\":[0,0,0],\"quaternion\":[1,0,0,0]}}\n"
+        )
+    }
+
+    #[test]
+    fn a_late_answer_and_its_replay_do_not_put_the_client_a_step_behind() {
+        let server = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = server.local_addr().unwrap();
+        let t = std::thread::spawn(move || {
+            let mut c = SitlClient::new(addr, 1200, Duration::from_secs(10)).unwrap();
+            let a = c.step(&[1000; 16]).unwrap().0.timestamp;
+            let b = c.step(&[1000; 16]).unwrap().0.timestamp;
+            (a, b, c.duplicates)
+        });
+        let mut buf = [0u8; 128];
+        // Frame 0 arrives; we answer only after the client has resent it (~1 s), and then
+        // answer both packets, as a lockstep physics that replays its last state does.
+        let (_, from) = server.recv_from(&mut buf).unwrap();
+        let (_, again) = server.recv_from(&mut buf).unwrap();
+        assert_eq!(from, again);
+        server.send_to(state(0.001).as_bytes(), from).unwrap();
+        server.send_to(state(0.001).as_bytes(), from).unwrap();
+        // Frame 1 gets its own state.
+        let (n, _) = server.recv_from(&mut buf).unwrap();
+        assert_eq!(n, 40);
+        server.send_to(state(0.002).as_bytes(), from).unwrap();
+        let (a, b, dup) = t.join().unwrap();
+        assert_eq!(
+            (a, b),
+            (0.001, 0.002),
+            "the replayed state was taken for frame 1"
+        );
+        assert_eq!(dup, 1);
+    }
 
     #[test]
     fn servo_packet_layout_is_ardupilots() {

@@ -207,7 +207,7 @@ impl Vehicle {
         self.ekf
             .predict(self.now_us, dt, st.gyro_frd, st.accel_body_frd);
         self.simulated_sensors(st);
-        for (h, m) in self.mav.poll() {
+        for (h, m) in self.mav.poll_until(st.link_bytes) {
             self.handle(&h, &m);
         }
         self.check_failsafe();

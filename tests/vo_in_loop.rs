@@ -1,0 +1,117 @@
+//! The VO in the closed loop: a rerun is byte-identical, and the CI gate catches a VO made
+//! worse on purpose — the regression names the metric.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// office_hover, shortened to `hold_s` of hold, with `max_features` for the VO.
+fn hover(dir: &Path, file: &str, hold_s: f64, max_features: Option<i64>) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("scenes/office_hover.toml")).unwrap();
+    let mut t: toml::Table = text.parse().unwrap();
+    t.insert("duration".into(), (hold_s + 8.0).into());
+    for step in t["mission"].as_array_mut().unwrap() {
+        let s = step.as_table_mut().unwrap();
+        if s["action"].as_str() == Some("hold") {
+            s.insert("duration".into(), hold_s.into());
+        }
+    }
+    if let Some(n) = max_features {
+        let mut vo = toml::Table::new();
+        vo.insert("max_features".into(), n.into());
+        t.insert("vo".into(), vo.into());
+    }
+    let p = dir.join(file);
+    std::fs::write(&p, toml::to_string(&t).unwrap()).unwrap();
+    p
+}
+
+fn vobench(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vobench"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn a_vo_run_repeats_byte_for_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = hover(dir.path(), "hover.toml", 2.0, None);
+    let outs: Vec<PathBuf> = ["a", "b"].iter().map(|n| dir.path().join(n)).collect();
+    for o in &outs {
+        vobench(&["run", scene.to_str().unwrap(), "--out", o.to_str().unwrap()]);
+    }
+    let metrics = |d: &Path| {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("metrics.json")).unwrap())
+                .unwrap();
+        v.as_object_mut().unwrap().remove("timing");
+        v
+    };
+    let m = metrics(&outs[0]);
+    assert!(m["vo"]["frames"].as_u64().unwrap() > 60, "{m:#}");
+    assert_eq!(
+        m,
+        metrics(&outs[1]),
+        "metrics differ between identical runs"
+    );
+    for f in ["gt.tum", "vo.tum", "ekf.tum"] {
+        assert_eq!(
+            std::fs::read(outs[0].join(f)).unwrap(),
+            std::fs::read(outs[1].join(f)).unwrap(),
+            "{f} differs between identical runs"
+        );
+    }
+}
+
+#[test]
+fn a_degraded_vo_fails_the_suite_naming_the_metric() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let base = d.join("baseline.json");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    // The baseline: the scene as committed (the VO's default feature budget). Both variants
+    // keep the name office_hover, so the second is compared with the first.
+    for sub in ["good_dir", "bad_dir"] {
+        std::fs::create_dir_all(d.join(sub)).unwrap();
+    }
+    let good = hover(&d.join("good_dir"), "hover.toml", 6.0, None);
+    let o = vobench(&[
+        "suite",
+        &s(&good),
+        "--baseline",
+        &s(&base),
+        "--update-baseline",
+        "--out",
+        &s(&d.join("good")),
+    ]);
+    assert!(base.is_file(), "{}", text(&o));
+    // The same scene with the VO starved of features: 12 instead of the default.
+    let bad = hover(&d.join("bad_dir"), "hover.toml", 6.0, Some(12));
+    let o = vobench(&[
+        "suite",
+        &s(&bad),
+        "--baseline",
+        &s(&base),
+        "--out",
+        &s(&d.join("bad")),
+    ]);
+    let t = text(&o);
+    assert!(!o.status.success(), "a degraded VO passed the gate:\n{t}");
+    let regressions: Vec<&str> = t
+        .lines()
+        .filter(|l| l.starts_with("regression: office_hover: "))
+        .collect();
+    assert!(
+        regressions.iter().any(|l| l.contains(" → ")),
+        "no regression naming a metric with its old and new value:\n{t}"
+    );
+}
