@@ -97,7 +97,7 @@ fn fly(scene: &scenes::Scenario, nav_format: NavFormat) -> Vec<(u64, f64)> {
             b.send_nav(&est, t).unwrap();
         }
         b.advance(t).unwrap();
-        backend.answer().unwrap();
+        backend.answer_with_link_bytes(b.bytes_sent()).unwrap();
         let a = airborne_at.load(Ordering::SeqCst);
         if a != u64::MAX && t > a + 10_000_000 {
             // Hold phase: 10 s after take-off, for 60 s. Set-point: home xy, 1.2 m up.

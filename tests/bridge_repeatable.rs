@@ -132,7 +132,7 @@ fn run_with(
             b.send_nav(&est, t).unwrap();
         }
         b.advance(t).unwrap();
-        backend.answer().unwrap();
+        backend.answer_with_link_bytes(b.bytes_sent()).unwrap();
         if t % 10_000 < 834 {
             track.push((
                 t,
