@@ -38,7 +38,30 @@ enum Command {
     Check(cmd::check::CheckArgs),
 }
 
+/// Mesa's software Vulkan prints "XDG_RUNTIME_DIR is invalid or not set" on machines without a
+/// login session (CI, containers). Give it a private runtime folder, as a session would.
+fn ensure_runtime_dir() {
+    use std::os::unix::fs::PermissionsExt;
+    let ok = std::env::var_os("XDG_RUNTIME_DIR")
+        .map(std::path::PathBuf::from)
+        .and_then(|d| std::fs::metadata(d).ok())
+        .is_some_and(|m| m.is_dir() && m.permissions().mode() & 0o077 == 0);
+    if ok {
+        return;
+    }
+    use std::os::unix::fs::MetadataExt;
+    let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+    let dir = std::env::temp_dir().join(format!("vobench-runtime-{uid}"));
+    if std::fs::create_dir_all(&dir).is_ok()
+        && std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).is_ok()
+    {
+        // SAFETY: called first thing in main, before any thread exists.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+    }
+}
+
 fn main() -> ExitCode {
+    ensure_runtime_dir();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Run(a) => cmd::run::run(a),
