@@ -95,6 +95,10 @@ pub struct Recording {
     pub wall_s: f64,
     /// The run was stopped from outside (Ctrl-C) before its end.
     pub interrupted: bool,
+    /// Failsafes the flight controller entered (its own count, when it reports one).
+    pub failsafes: u32,
+    /// Every STATUSTEXT the flight controller sent, in order (its own record).
+    pub fc_statustext: Vec<String>,
     pub vo_resets: u32,
     pub vo_frames: u64,
     pub vo_tracked_frames: u64,
@@ -336,36 +340,25 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
 
         // Telemetry: the flight controller's belief, modes, refusals.
         for ev in BlockingBridge::try_events(&mut telemetry) {
-            match ev {
-                Telemetry::LocalPosition {
-                    time_boot_ms,
-                    position_ned,
-                    ..
-                } => {
-                    let p = frames::ned_to_enu(Vector3::new(
-                        position_ned[0] as f64,
-                        position_ned[1] as f64,
-                        position_ned[2] as f64,
-                    ));
-                    rec.ekf.push((time_boot_ms as f64 * 1e-3, p));
-                }
-                Telemetry::StatusText { text, .. } => rec.events.push((t, format!("FC: {text}"))),
-                Telemetry::Heartbeat { armed, .. } => rec.armed_ever |= armed,
-                Telemetry::CommandAck { command, result }
-                    if result
-                        != bridge::mavlink::dialects::ardupilotmega::MavResult::MAV_RESULT_ACCEPTED =>
-                {
-                    rec.events.push((t, format!("FC refused {command:?}: {result:?}")));
-                }
-                Telemetry::Disconnected { reason } => {
-                    return Err(anyhow!(
-                        "MAVLink link to the flight controller lost: {reason}"
-                    ));
-                }
-                _ => {}
+            if let Telemetry::Disconnected { reason } = ev {
+                return Err(anyhow!(
+                    "MAVLink link to the flight controller lost: {reason}"
+                ));
             }
+            record_telemetry(rec, ev, t);
         }
 
+        // The run ends at its duration, a second after landing, a second after a crash (what
+        // follows a crash measures nothing a user needs), or on Ctrl-C. The stand-in is told
+        // before this step is answered, so it ends after exactly this step, every time.
+        let cancelled = opts.cancelled();
+        let last = cancelled
+            || t_us >= duration_us
+            || (mission.is_done() && mission.landed_at().is_some_and(|l| t > l + 1.0))
+            || rec.collision.as_ref().is_some_and(|(c, _)| t > c + 1.0);
+        if last {
+            fc.stop();
+        }
         // Everything for this step is written; the stand-in reads it all before stepping.
         backend
             .answer_with_link_bytes(link.bytes_sent())
@@ -376,30 +369,65 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             }
             next_progress += 1.0;
         }
-        if opts.cancelled() {
+        if cancelled {
             rec.interrupted = true;
             rec.events.push((t, "interrupted".into()));
-            break;
         }
-        // The run ends at its duration, a second after landing, or a second after a crash
-        // (what follows a crash measures nothing a user needs).
-        if t_us >= duration_us
-            || (mission.is_done() && mission.landed_at().is_some_and(|l| t > l + 1.0))
-            || rec.collision.as_ref().is_some_and(|(c, _)| t > c + 1.0)
-        {
+        if last {
             break;
         }
     }
     rec.sim_time = last_t;
-    link.close();
-    fc.stop();
-    // Answer once more so the stand-in sees its stop flag rather than waiting on us.
-    let _ = backend.step_deferred(Duration::from_millis(200));
-    let _ = backend.answer();
     let report = fc.join().map_err(|e| anyhow!("{e}"))?;
+    // The stand-in has stopped and closes the link: take in every message it sent, so the
+    // recording does not depend on how far the reader had got.
+    let deadline = Instant::now() + Duration::from_secs(2);
+    'drain: while Instant::now() < deadline {
+        for ev in BlockingBridge::try_events(&mut telemetry) {
+            if matches!(ev, Telemetry::Disconnected { .. }) {
+                break 'drain;
+            }
+            record_telemetry(rec, ev, last_t);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    link.close();
     rec.events
         .push((last_t, format!("flight controller: {}", report.identity)));
+    // The flight controller's own record, not telemetry, decides what the verdict uses: what
+    // the bench read when depends on loopback timing.
+    rec.armed_ever = report.armed_at_s.is_some();
+    rec.failsafes = report.failsafes;
+    rec.fc_statustext = report.statustext;
     Ok(())
+}
+
+/// Take in one telemetry message received at bench time `t`.
+fn record_telemetry(rec: &mut Recording, ev: Telemetry, t: f64) {
+    match ev {
+        Telemetry::LocalPosition {
+            time_boot_ms,
+            position_ned,
+            ..
+        } => {
+            let p = frames::ned_to_enu(Vector3::new(
+                position_ned[0] as f64,
+                position_ned[1] as f64,
+                position_ned[2] as f64,
+            ));
+            rec.ekf.push((time_boot_ms as f64 * 1e-3, p));
+        }
+        Telemetry::StatusText { text, .. } => rec.events.push((t, format!("FC: {text}"))),
+        Telemetry::Heartbeat { armed, .. } => rec.armed_ever |= armed,
+        Telemetry::CommandAck { command, result }
+            if result
+                != bridge::mavlink::dialects::ardupilotmega::MavResult::MAV_RESULT_ACCEPTED =>
+        {
+            rec.events
+                .push((t, format!("FC refused {command:?}: {result:?}")));
+        }
+        _ => {}
+    }
 }
 
 /// The camera and the VO riding on the drone: renders each frame from the pose at capture

@@ -178,12 +178,11 @@ fn write_outputs(
     }
     if !rec.armed_ever {
         let why = rec
-            .events
+            .fc_statustext
             .iter()
-            .find(|(_, e)| e.contains("PreArm") || e.contains("refused"))
-            .map_or("no reason given".to_string(), |(t, e)| {
-                format!("{e} at t = {t:.2} s")
-            });
+            .find(|e| e.contains("PreArm") || e.contains("refused"))
+            .cloned()
+            .unwrap_or_else(|| "no reason given".to_string());
         failures.push(format!("the flight controller never armed ({why})"));
     }
     if p.must_land && rec.landed_at.is_none() {
@@ -218,6 +217,7 @@ fn write_outputs(
         },
         "faults": responses,
         "ekf": { "error_rms_m": ekf_rms, "samples": ekf.len() },
+        "fc": { "armed": rec.armed_ever, "failsafes": rec.failsafes },
         "collision": rec.collision.as_ref().map(|(t, w)| json!({"t_s": t, "with": w})),
         "landed_at_s": rec.landed_at,
         "interrupted": rec.interrupted,

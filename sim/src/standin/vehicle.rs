@@ -49,6 +49,9 @@ pub struct StandinReport {
     pub nav_rejected: u64,
     pub failsafes: u32,
     pub statustext: Vec<String>,
+    /// Sim time of the first arming, s since boot (the vehicle's own record: unlike telemetry
+    /// it does not depend on when the bench happened to read it).
+    pub armed_at_s: Option<f64>,
 }
 
 pub struct Vehicle {
@@ -543,6 +546,7 @@ impl Vehicle {
 
     fn arm(&mut self) {
         self.armed = true;
+        self.report.armed_at_s.get_or_insert(self.report.sim_time_s);
         self.landed = true;
         self.failsafe = false;
         self.home = self.ekf.position();
