@@ -472,6 +472,8 @@ impl CameraInLoop {
         });
         cfg.body_from_camera = model.body_from_camera;
         cfg.max_features = scene.vo.max_features as usize;
+        // With a rangefinder, claim only metric positions (the flight controller flies on them).
+        cfg.require_metric_scale = scene.rangefinder.is_some() && scene.vo.use_rangefinder;
         cfg.seed = seed;
         let vo = vo::Vo::new(cfg).map_err(|e| anyhow!("VO configuration: {e}"))?;
         Ok(CameraInLoop {

@@ -19,7 +19,7 @@ use crate::klt::{KltParams, track};
 use crate::pnp::{PoseCw, pnp_ransac};
 use crate::pyramid::Pyramid;
 use crate::ransac::{essential_ransac, rotation_ransac};
-use crate::scale::{ScaleEstimator, scale_sample};
+use crate::scale::{HeightScale, ScaleEstimator, scale_sample};
 use crate::triangulate::{parallax, reprojection_error2, triangulate};
 
 /// Everything the VO needs to know up front.
@@ -54,6 +54,13 @@ pub struct VoConfig {
     pub min_spread_cells: usize,
     /// 1σ drift growth as a fraction of distance travelled (for the covariance).
     pub drift_per_distance: f64,
+    /// Rangefinder noise (1σ), metres: how far the height-against-map scale fit is trusted.
+    pub range_sigma_m: f64,
+    /// Positions are claimed only in metres: no pose is claimed (quality 0) until the scale is
+    /// known to `max_scale_rel_sigma`. Implied once a rangefinder reading has arrived.
+    pub require_metric_scale: bool,
+    /// Relative 1σ of the metres-per-unit scale above which the scale counts as unknown.
+    pub max_scale_rel_sigma: f64,
     pub seed: u64,
 }
 
@@ -78,6 +85,9 @@ impl VoConfig {
             min_inliers: 20,
             min_spread_cells: 4,
             drift_per_distance: 0.02,
+            range_sigma_m: 0.02,
+            require_metric_scale: false,
+            max_scale_rel_sigma: 0.25,
             seed: 0,
         }
     }
@@ -104,6 +114,8 @@ impl VoConfig {
             self.init_parallax_deg,
             self.triangulation_parallax_deg,
             self.keyframe_parallax_deg,
+            self.range_sigma_m,
+            self.max_scale_rel_sigma,
         ];
         if pos.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return bad("thresholds, sigma and parallax angles must be finite and > 0");
@@ -157,7 +169,7 @@ pub enum TrackingState {
 pub enum ScaleStatus {
     /// Positions are in arbitrary map units.
     Unknown,
-    /// Positions are in metres; `relative_spread` is the robust relative spread of the samples.
+    /// Positions are in metres; `relative_spread` is the relative 1σ of the scale in use.
     Metric {
         metres_per_unit: f64,
         relative_spread: f64,
@@ -234,6 +246,13 @@ const STILL_ROT_VAR: f64 = 7.6e-5;
 /// Quality claimed while still: usable, but below any tracked pose's.
 const STILL_QUALITY: u8 = 30;
 const LOST_POS_VAR: f64 = 1.0e4;
+/// Frames of (map height, rangefinder height) pairs in the scale fit.
+const HEIGHT_WINDOW: usize = 90;
+/// Relative scale doubt added per keyframe since the scale was last fitted: new points are
+/// triangulated from the current, slightly off, map, so its scale wanders.
+const SCALE_DRIFT_PER_KEYFRAME: f64 = 0.005;
+/// Least relative doubt of a scale from the floor points under the camera.
+const FLOOR_SCALE_MIN_REL: f64 = 0.1;
 const LOST_ROT_VAR: f64 = 1.0;
 
 /// The visual odometry. Feed frames in capture order with [`Vo::process`].
@@ -270,6 +289,25 @@ pub struct Vo {
     path_since_init: f64,
     rot_var: f64,
     lm_at_kf: usize,
+    /// This frame's rangefinder reading, metres.
+    cur_range: Option<f64>,
+    range_seen: bool,
+    /// Specific force summed in the VO world before the first map: its direction is up.
+    accel_sum: Vector3<f64>,
+    /// Rangefinder reading at the initialisation reference frame.
+    init_ref_range: Option<f64>,
+    heights: HeightScale,
+    /// Adopted scale (metres per unit) and its relative 1σ when adopted.
+    scale_fit: Option<(f64, f64)>,
+    keyframes_since_fit: u32,
+    /// Output and internal body positions at the current map's reference frame.
+    out_at_init: Vector3<f64>,
+    int_at_init: Vector3<f64>,
+    /// The output has been placed in metres in the current map.
+    placed_in_map: bool,
+    /// Height pairs pushed since the map was made (does the fit window reach back to it?).
+    heights_since_init: usize,
+    prev_claimed: bool,
 }
 
 impl Vo {
@@ -307,6 +345,18 @@ impl Vo {
             path_since_init: 0.0,
             rot_var: 0.0,
             lm_at_kf: 0,
+            cur_range: None,
+            range_seen: false,
+            accel_sum: Vector3::zeros(),
+            init_ref_range: None,
+            heights: HeightScale::new(HEIGHT_WINDOW),
+            scale_fit: None,
+            keyframes_since_fit: 0,
+            out_at_init: Vector3::zeros(),
+            int_at_init: Vector3::zeros(),
+            placed_in_map: false,
+            heights_since_init: 0,
+            prev_claimed: false,
             cfg,
         })
     }
@@ -337,6 +387,20 @@ impl Vo {
         }
         let dt = self.last_t.map(|p| (f.t_us - p) as f64 * 1e-6);
         self.last_t = Some(f.t_us);
+        self.cur_range = f
+            .range_m
+            .map(f64::from)
+            .filter(|r| r.is_finite() && *r > 0.05);
+        self.range_seen |= self.cur_range.is_some();
+        if !self.initialised_once {
+            let r_wb = self.body_in_world(&self.pose).0;
+            for s in f.imu {
+                let a = Vector3::from(s.accel);
+                if a.iter().all(|v| v.is_finite()) {
+                    self.accel_sum += r_wb * a;
+                }
+            }
+        }
 
         self.cur.build(&f.image);
         if self.has_prev {
@@ -377,6 +441,9 @@ impl Vo {
             // Identical frames while the map is fine: the camera (or its driver) froze. Keep
             // the map but stop claiming a pose until the picture moves again.
             info = None;
+        }
+        if info.is_some() {
+            self.update_scale(keyframe);
         }
         let still = info.is_none() && self.stationary_before_init();
         std::mem::swap(&mut self.prev, &mut self.cur);
@@ -529,6 +596,7 @@ impl Vo {
             t.anchor = None;
         }
         self.init_ref_pose = self.pose;
+        self.init_ref_range = self.cur_range;
     }
 
     /// Initialisation / re-initialisation by five-point RANSAC against a reference frame.
@@ -646,6 +714,18 @@ impl Vo {
         self.initialised_once = true;
         self.scale.clear();
         self.path_since_init = 0.0;
+        // A new map has new units: fit its scale afresh, starting from the reference frame.
+        self.heights.clear();
+        self.scale_fit = None;
+        self.keyframes_since_fit = 0;
+        self.out_at_init = self.out_pos;
+        self.int_at_init = self.body_in_world(&reference).1;
+        self.prev_internal_body = self.int_at_init;
+        self.placed_in_map = false;
+        self.heights_since_init = 0;
+        if let Some(r) = self.init_ref_range {
+            self.push_height(&reference, r);
+        }
         self.new_keyframe();
         true
     }
@@ -824,6 +904,82 @@ impl Vo {
         }
     }
 
+    /// Rotation world ← body and body position (map units) of a camera pose.
+    fn body_in_world(&self, p: &PoseCw) -> (Matrix3<f64>, Vector3<f64>) {
+        let t_wb = pose_to_isometry(p) * self.cfg.body_from_camera.inverse();
+        (
+            t_wb.rotation.to_rotation_matrix().into_inner(),
+            t_wb.translation.vector,
+        )
+    }
+
+    /// Up in the VO world: against the mean specific force before the first map (the drone is
+    /// then on the ground or gently climbing), else against the rangefinder beam at the first
+    /// frame (the world is the body at the first frame; a drone rests level).
+    fn up_world(&self) -> Vector3<f64> {
+        if self.accel_sum.norm() > 1e-6 {
+            self.accel_sum.normalize()
+        } else {
+            -self.cfg.rangefinder_dir_body
+        }
+    }
+
+    /// A (map height, floor height) pair for the scale fit: the range along the beam, projected
+    /// on the vertical (floor level), against the body's height in map units.
+    fn push_height(&mut self, p: &PoseCw, range: f64) {
+        self.heights_since_init += 1;
+        let (r_wb, c) = self.body_in_world(p);
+        let up = self.up_world();
+        let cos = -(r_wb * self.cfg.rangefinder_dir_body).dot(&up);
+        if cos > 0.7 {
+            self.heights.push(c.dot(&up), range * cos);
+        }
+    }
+
+    /// After a tracked pose: add this frame's height pair and adopt a scale fit when it is
+    /// more certain than the one in use (whose doubt grows with every keyframe).
+    fn update_scale(&mut self, keyframe: bool) {
+        if let Some(r) = self.cur_range {
+            let p = self.pose;
+            self.push_height(&p, r);
+        }
+        if keyframe && self.scale_fit.is_some() {
+            self.keyframes_since_fit += 1;
+        }
+        let current = self
+            .scale_fit
+            .map(|(_, rel)| rel + SCALE_DRIFT_PER_KEYFRAME * self.keyframes_since_fit as f64)
+            .unwrap_or(f64::INFINITY);
+        let from_height = self.heights.estimate(self.cfg.range_sigma_m);
+        let from_floor = self
+            .scale
+            .estimate(3)
+            .map(|(m, spread)| (m, (2.0 * spread).max(FLOOR_SCALE_MIN_REL)));
+        let best = [from_height, from_floor]
+            .into_iter()
+            .flatten()
+            .filter(|(m, rel)| m.is_finite() && *m > 0.0 && rel.is_finite())
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((m, rel)) = best
+            && rel < current
+        {
+            self.scale_fit = Some((m, rel));
+            self.keyframes_since_fit = 0;
+            // While the fit still spans the whole map (back to its reference frame), the whole
+            // map's displacement is re-placed with the better scale, not just what follows.
+            if self.heights_since_init <= HEIGHT_WINDOW {
+                self.placed_in_map = false;
+            }
+        }
+    }
+
+    /// The scale in use and its relative 1σ now; `None` while unknown or too uncertain.
+    fn scale_now(&self) -> Option<(f64, f64)> {
+        let (m, rel) = self.scale_fit?;
+        let rel = rel + SCALE_DRIFT_PER_KEYFRAME * self.keyframes_since_fit as f64;
+        (rel <= self.cfg.max_scale_rel_sigma).then_some((m, rel))
+    }
+
     fn make_estimate(
         &mut self,
         t_us: u64,
@@ -835,21 +991,42 @@ impl Vo {
         let t_wc = pose_to_isometry(&self.pose);
         let t_wb = t_wc * t_cb;
         let p_int = t_wb.translation.vector;
-        let scale = self.scale.estimate(3);
-        let s = scale.map(|(m, _)| m).unwrap_or(1.0);
-        let tracking = info.is_some();
-        let step = p_int - self.prev_internal_body;
-        if tracking {
-            self.out_pos += s * step;
-            self.path_since_init += s * step.norm();
+        let scale = self.scale_now();
+        let metric_needed = self.cfg.require_metric_scale || self.range_seen;
+        // Without a scale where metres are needed, nothing is claimed; the output waits and is
+        // placed in metres, from the map's reference frame, once the scale is known.
+        let s = match scale {
+            Some((m, _)) => Some(m),
+            None if !metric_needed => Some(1.0),
+            None => None,
+        };
+        let tracking = info.is_some() && s.is_some();
+        // A velocity needs this frame's and the previous frame's positions, both claimed.
+        let velocity_ok = tracking && self.prev_claimed;
+        self.prev_claimed = tracking;
+        if let (true, Some(s)) = (tracking, s) {
+            if self.placed_in_map {
+                let step = s * (p_int - self.prev_internal_body);
+                self.out_pos += step;
+                self.path_since_init += step.norm();
+            } else {
+                let placed = self.out_at_init + s * (p_int - self.int_at_init);
+                self.path_since_init += (placed - self.out_pos).norm();
+                self.out_pos = placed;
+                self.placed_in_map = true;
+            }
         }
+        let s = s.unwrap_or(1.0);
         self.prev_internal_body = p_int;
         let pose = Isometry3::from_parts(Translation3::from(self.out_pos), t_wb.rotation);
-        let velocity = match (dt, tracking) {
+        let velocity = match (dt, velocity_ok) {
             (Some(dt), true) if dt > 0.0 => (self.out_pos - self.prev_out_pos) / dt,
             _ => Vector3::zeros(),
         };
         self.prev_out_pos = self.out_pos;
+        let info = if tracking { info } else { None };
+        let scale_rel = scale.map(|(_, rel)| rel).unwrap_or(0.0);
+        let scale_doubt = scale_rel * (self.out_pos - self.out_at_init).norm();
 
         let num_tracks = self.tracks.len();
         let num_landmarks = self.tracks.iter().filter(|t| t.landmark.is_some()).count();
@@ -878,11 +1055,11 @@ impl Vo {
                     let drift = self.cfg.drift_per_distance * self.path_since_init;
                     self.rot_var += 1e-8;
                     for k in 0..3 {
-                        c[(k, k)] += drift * drift;
+                        c[(k, k)] += drift * drift + scale_doubt * scale_doubt;
                         c[(k + 3, k + 3)] += self.rot_var;
                     }
                     let vcov = match dt {
-                        Some(dt) if dt > 0.0 => local_pos * (2.0 / (dt * dt)),
+                        Some(dt) if dt > 0.0 && velocity_ok => local_pos * (2.0 / (dt * dt)),
                         _ => Matrix3::identity() * LOST_POS_VAR,
                     };
                     let q_in = (num_inliers as f64 / 80.0).min(1.0);
@@ -912,9 +1089,9 @@ impl Vo {
             reset_counter: self.reset_counter,
             state,
             scale: match scale {
-                Some((m, spread)) => ScaleStatus::Metric {
+                Some((m, rel)) => ScaleStatus::Metric {
                     metres_per_unit: m,
-                    relative_spread: spread,
+                    relative_spread: rel,
                 },
                 None => ScaleStatus::Unknown,
             },

@@ -113,6 +113,91 @@ pub fn scale_sample(
     (h > 0.0).then(|| range_m / h)
 }
 
+/// Metric scale from the rangefinder's height above the floor against the map's vertical
+/// coordinate: a drone that climbs (or descends) by Δh metres while its map position moves by
+/// Δz units along the vertical has Δh / Δz metres per unit, whatever the floor looks like in
+/// the image. A least-squares line h = c + s·z over a window of recent (z, h) pairs gives `s`
+/// and its standard deviation from the rangefinder's noise; a drone that does not move
+/// vertically gives no (or a very uncertain) answer, never a wrong confident one.
+#[derive(Clone, Debug, Default)]
+pub struct HeightScale {
+    samples: std::collections::VecDeque<(f64, f64)>,
+    capacity: usize,
+}
+
+impl HeightScale {
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            samples: std::collections::VecDeque::with_capacity(capacity),
+            capacity: capacity.max(2),
+        }
+    }
+
+    pub fn clear(&mut self) {
+        self.samples.clear();
+    }
+
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// One pair: the map's vertical coordinate of the body (units) and the height (metres).
+    pub fn push(&mut self, z_units: f64, height_m: f64) {
+        if !(z_units.is_finite() && height_m.is_finite()) {
+            return;
+        }
+        if self.samples.len() == self.capacity {
+            self.samples.pop_front();
+        }
+        self.samples.push_back((z_units, height_m));
+    }
+
+    /// The slope `s` (metres per unit) and its relative standard deviation, given the 1σ
+    /// height noise. The residuals inflate the deviation when the line does not fit (a step
+    /// in the floor, a wrong map). `None` with fewer than two samples or no vertical spread.
+    pub fn estimate(&self, height_sigma_m: f64) -> Option<(f64, f64)> {
+        let n = self.samples.len();
+        if n < 2 {
+            return None;
+        }
+        let nf = n as f64;
+        let (zm, hm) = self
+            .samples
+            .iter()
+            .fold((0.0, 0.0), |(a, b), (z, h)| (a + z / nf, b + h / nf));
+        let (mut szz, mut szh) = (0.0, 0.0);
+        for (z, h) in &self.samples {
+            szz += (z - zm) * (z - zm);
+            szh += (z - zm) * (h - hm);
+        }
+        // No vertical spread beyond rounding: no fit (a slope through rounding noise could
+        // look confident).
+        let floor = 1e-6 * (1.0 + zm.abs());
+        if szz.is_nan() || szz / nf <= floor * floor {
+            return None;
+        }
+        let s = szh / szz;
+        if !(s > 0.0 && s.is_finite()) {
+            return None;
+        }
+        let mut var_h = height_sigma_m * height_sigma_m;
+        if n > 2 {
+            let res2: f64 = self
+                .samples
+                .iter()
+                .map(|(z, h)| (h - hm - s * (z - zm)).powi(2))
+                .sum();
+            var_h = var_h.max(res2 / (nf - 2.0));
+        }
+        let sigma = (var_h / szz).sqrt();
+        Some((s, sigma / s))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,5 +227,26 @@ mod tests {
         let (m, spread) = est.estimate(3).unwrap();
         assert_eq!(m, 0.5);
         assert!(spread < 0.05);
+    }
+
+    #[test]
+    fn height_against_map_vertical_gives_the_scale_and_its_doubt() {
+        // 0.25 m per unit; a 0.5 m climb sampled with ±1 cm of alternating noise.
+        let mut hs = HeightScale::new(50);
+        assert!(hs.estimate(0.01).is_none());
+        for k in 0..21 {
+            let h = 0.1 + 0.025 * k as f64;
+            let noise = if k % 2 == 0 { 0.01 } else { -0.01 };
+            hs.push(h / 0.25 + 3.0, h + noise);
+        }
+        let (s, rel) = hs.estimate(0.01).unwrap();
+        assert!((s - 0.25).abs() < 3.0 * rel * s, "{s} ± {rel}");
+        assert!(rel < 0.05, "{rel}");
+        // No vertical motion: no answer, not a confident wrong one.
+        let mut flat = HeightScale::new(50);
+        for k in 0..20 {
+            flat.push(1.0, 1.2 + 0.001 * k as f64);
+        }
+        assert!(flat.estimate(0.01).is_none());
     }
 }
