@@ -251,6 +251,8 @@ const HEIGHT_WINDOW: usize = 90;
 /// Relative scale doubt added per keyframe since the scale was last fitted: new points are
 /// triangulated from the current, slightly off, map, so its scale wanders.
 const SCALE_DRIFT_PER_KEYFRAME: f64 = 0.005;
+/// Frames after a map is made during which a better scale re-places its whole displacement.
+const REPLACE_FRAMES: usize = 15;
 /// Least relative doubt of a scale from the floor points under the camera.
 const FLOOR_SCALE_MIN_REL: f64 = 0.1;
 const LOST_ROT_VAR: f64 = 1.0;
@@ -965,9 +967,10 @@ impl Vo {
         {
             self.scale_fit = Some((m, rel));
             self.keyframes_since_fit = 0;
-            // While the fit still spans the whole map (back to its reference frame), the whole
-            // map's displacement is re-placed with the better scale, not just what follows.
-            if self.heights_since_init <= HEIGHT_WINDOW {
+            // While the map is young, its whole displacement is re-placed with the better
+            // scale, not just what follows; later the map's own scale wanders, and each step
+            // is scaled by the fit of its time.
+            if self.heights_since_init <= REPLACE_FRAMES {
                 self.placed_in_map = false;
             }
         }
