@@ -16,7 +16,7 @@ use crate::camera::CameraIntrinsics;
 use crate::fast::{Corner, FastParams, Grid, detect_in_free_cells};
 use crate::image::ImageView;
 use crate::klt::{KltParams, track};
-use crate::pnp::{PoseCw, pnp_ransac};
+use crate::pnp::{PoseCw, RotationPrior, pnp_ransac_with_prior};
 use crate::pyramid::Pyramid;
 use crate::ransac::{essential_ransac, rotation_ransac};
 use crate::scale::{HeightScale, ScaleEstimator, scale_sample};
@@ -61,6 +61,9 @@ pub struct VoConfig {
     pub require_metric_scale: bool,
     /// Relative 1σ of the metres-per-unit scale above which the scale counts as unknown.
     pub max_scale_rel_sigma: f64,
+    /// 1σ of the gyro's frame-to-frame rotation, radians: the weight of the gyro prior on the
+    /// tracked pose's rotation (used when IMU samples come with the frames).
+    pub gyro_prior_sigma_rad: f64,
     pub seed: u64,
 }
 
@@ -88,6 +91,7 @@ impl VoConfig {
             range_sigma_m: 0.02,
             require_metric_scale: false,
             max_scale_rel_sigma: 0.25,
+            gyro_prior_sigma_rad: 0.002,
             seed: 0,
         }
     }
@@ -116,6 +120,7 @@ impl VoConfig {
             self.keyframe_parallax_deg,
             self.range_sigma_m,
             self.max_scale_rel_sigma,
+            self.gyro_prior_sigma_rad,
         ];
         if pos.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return bad("thresholds, sigma and parallax angles must be finite and > 0");
@@ -247,7 +252,7 @@ const STILL_ROT_VAR: f64 = 7.6e-5;
 const STILL_QUALITY: u8 = 30;
 const LOST_POS_VAR: f64 = 1.0e4;
 /// Frames of (map height, rangefinder height) pairs in the scale fit.
-const HEIGHT_WINDOW: usize = 90;
+const HEIGHT_WINDOW: usize = 30;
 /// Relative scale doubt added per keyframe since the scale was last fitted: new points are
 /// triangulated from the current, slightly off, map, so its scale wanders.
 const SCALE_DRIFT_PER_KEYFRAME: f64 = 0.005;
@@ -310,6 +315,8 @@ pub struct Vo {
     /// Height pairs pushed since the map was made (does the fit window reach back to it?).
     heights_since_init: usize,
     prev_claimed: bool,
+    /// This frame's gyro-predicted world → camera rotation.
+    rot_prior: Option<RotationPrior>,
 }
 
 impl Vo {
@@ -359,6 +366,7 @@ impl Vo {
             placed_in_map: false,
             heights_since_init: 0,
             prev_claimed: false,
+            rot_prior: None,
             cfg,
         })
     }
@@ -413,6 +421,17 @@ impl Vo {
             };
             let r_pred = predict_camera_rotation(f.imu, &self.cfg.body_from_camera);
             self.track_features(r_pred.as_ref());
+            // World → camera now = (cam_cur ← cam_prev) · (world → cam_prev), when the
+            // previous rotation came from the map (a rotation-only fit of a moving camera
+            // before the first map takes parallax for rotation).
+            self.rot_prior = r_pred
+                .filter(|_| self.state == TrackingState::Tracking)
+                .map(|r| RotationPrior {
+                    r: r.into_inner() * self.pose.r,
+                    sigma_rad: self.cfg.gyro_prior_sigma_rad,
+                });
+        } else {
+            self.rot_prior = None;
         }
 
         let mut info: Option<Matrix6<f64>> = None;
@@ -783,13 +802,14 @@ impl Vo {
             return None;
         }
         let f = self.cfg.camera.focal();
-        let res = pnp_ransac(
+        let res = pnp_ransac_with_prior(
             pts,
             xs,
             self.cfg.reprojection_threshold_px / f,
             self.cfg.pixel_sigma_px / f,
             0.999,
             200,
+            self.rot_prior.as_ref(),
             &mut self.rng,
         )?;
         if res.num_inliers < self.cfg.min_inliers {

@@ -143,6 +143,13 @@ pub struct PnpResult {
     pub rms: f64,
 }
 
+/// A prior on the world → camera rotation (from the gyro): `r` with 1σ `sigma_rad` per axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RotationPrior {
+    pub r: Matrix3<f64>,
+    pub sigma_rad: f64,
+}
+
 /// P3P-RANSAC followed by Gauss–Newton. `x` are normalised image points (z = 1), `threshold`
 /// and `sigma` are in normalised units.
 pub fn pnp_ransac(
@@ -152,6 +159,25 @@ pub fn pnp_ransac(
     sigma: f64,
     confidence: f64,
     max_iters: usize,
+    rng: &mut ChaCha8Rng,
+) -> Option<PnpResult> {
+    pnp_ransac_with_prior(
+        points, x, threshold, sigma, confidence, max_iters, None, rng,
+    )
+}
+
+/// [`pnp_ransac`] whose refinement also weighs a rotation prior: a camera that sees mostly
+/// distant points cannot tell a small sideways move from a small turn in the image alone; the
+/// gyro can. The inliers are chosen from the image alone.
+#[allow(clippy::too_many_arguments)]
+pub fn pnp_ransac_with_prior(
+    points: &[Vector3<f64>],
+    x: &[Vector3<f64>],
+    threshold: f64,
+    sigma: f64,
+    confidence: f64,
+    max_iters: usize,
+    prior: Option<&RotationPrior>,
     rng: &mut ChaCha8Rng,
 ) -> Option<PnpResult> {
     let n = points.len();
@@ -195,12 +221,12 @@ pub fn pnp_ransac(
         for (i, m) in inliers.iter_mut().enumerate() {
             *m = reproj2(&pose, &points[i], &x[i]) < th2;
         }
-        pose = refine(&pose, points, x, &inliers, threshold, 10).0;
+        pose = refine_with_prior(&pose, points, x, &inliers, threshold, 10, prior, sigma).0;
     }
     for (i, m) in inliers.iter_mut().enumerate() {
         *m = reproj2(&pose, &points[i], &x[i]) < th2;
     }
-    let (pose, h, rms) = refine(&pose, points, x, &inliers, threshold, 3);
+    let (pose, h, rms) = refine_with_prior(&pose, points, x, &inliers, threshold, 3, prior, sigma);
     let num_inliers = inliers.iter().filter(|m| **m).count();
     Some(PnpResult {
         pose,
@@ -220,6 +246,22 @@ pub fn refine(
     mask: &[bool],
     huber: f64,
     iters: usize,
+) -> (PoseCw, Matrix6<f64>, f64) {
+    refine_with_prior(pose, points, x, mask, huber, iters, None, 1.0)
+}
+
+/// [`refine`] with an optional rotation prior; `sigma` (the pixel noise, normalised units)
+/// puts the prior in the same units as the reprojection terms.
+#[allow(clippy::too_many_arguments)]
+pub fn refine_with_prior(
+    pose: &PoseCw,
+    points: &[Vector3<f64>],
+    x: &[Vector3<f64>],
+    mask: &[bool],
+    huber: f64,
+    iters: usize,
+    prior: Option<&RotationPrior>,
+    sigma: f64,
 ) -> (PoseCw, Matrix6<f64>, f64) {
     let mut cur = *pose;
     let mut h = Matrix6::zeros();
@@ -252,6 +294,15 @@ pub fn refine(
             let ev = nalgebra::Vector2::new(e[0], e[1]);
             h += w * j.transpose() * j;
             g += w * j.transpose() * ev;
+        }
+        if let Some(p) = prior {
+            // r = log(R Rₚᵀ); under R ← exp(φ) R its Jacobian is ≈ I.
+            let wp = (sigma / p.sigma_rad).powi(2);
+            let r = Rotation3::from_matrix_unchecked(cur.r * p.r.transpose()).scaled_axis();
+            for k in 0..3 {
+                h[(3 + k, 3 + k)] += wp;
+                g[3 + k] += wp * r[k];
+            }
         }
         rms = if cnt > 0 {
             (sum / cnt as f64).sqrt()
