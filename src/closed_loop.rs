@@ -97,6 +97,8 @@ pub struct Recording {
     pub interrupted: bool,
     /// Failsafes the flight controller entered (its own count, when it reports one).
     pub failsafes: u32,
+    /// When the first failsafe began, s (the flight controller's own record).
+    pub failsafe_at: Option<f64>,
     /// Every STATUSTEXT the flight controller sent, in order (its own record).
     pub fc_statustext: Vec<String>,
     pub vo_resets: u32,
@@ -398,6 +400,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     // the bench read when depends on loopback timing.
     rec.armed_ever = report.armed_at_s.is_some();
     rec.failsafes = report.failsafes;
+    rec.failsafe_at = report.failsafe_at_s;
     rec.fc_statustext = report.statustext;
     Ok(())
 }

@@ -75,7 +75,15 @@ fn write_outputs(
     nav.write_tum(&out.join("vo.tum"))?;
     ekf.write_tum(&out.join("ekf.tum"))?;
 
-    let hold = Hold::from_samples(&rec.truth).unwrap_or_default();
+    // Hold drift is what the drone did while holding: not before it armed, and not after a
+    // failsafe took over (it is landing then, on purpose).
+    let held: Vec<_> = rec
+        .truth
+        .iter()
+        .filter(|s| rec.armed_ever && rec.failsafe_at.is_none_or(|f| s.t < f))
+        .copied()
+        .collect();
+    let hold = Hold::from_samples(&held).unwrap_or_default();
     let honesty = VoHonesty::from_samples(&rec.vo_samples);
     // The delivered estimate against the truth at its own capture time (recorded in pairs,
     // so no association by time stamp), raw and SE(3)-aligned.
@@ -176,7 +184,7 @@ fn write_outputs(
     {
         failures.push(format!("collision with {what} at t = {t:.2} s"));
     }
-    if !rec.armed_ever {
+    if !rec.armed_ever && p.must_fly {
         let why = rec
             .fc_statustext
             .iter()
@@ -185,7 +193,8 @@ fn write_outputs(
             .unwrap_or_else(|| "no reason given".to_string());
         failures.push(format!("the flight controller never armed ({why})"));
     }
-    if p.must_land && rec.landed_at.is_none() {
+    // A drone that never armed ends where it started: on the ground.
+    if p.must_land && rec.landed_at.is_none() && rec.armed_ever {
         failures.push("the drone did not land".into());
     }
     if hold.duration_s == 0.0 && (p.hold_drift_rms.is_some() || p.hold_drift_max.is_some()) {
@@ -217,7 +226,7 @@ fn write_outputs(
         },
         "faults": responses,
         "ekf": { "error_rms_m": ekf_rms, "samples": ekf.len() },
-        "fc": { "armed": rec.armed_ever, "failsafes": rec.failsafes },
+        "fc": { "armed": rec.armed_ever, "failsafes": rec.failsafes, "failsafe_at_s": rec.failsafe_at },
         "collision": rec.collision.as_ref().map(|(t, w)| json!({"t_s": t, "with": w})),
         "landed_at_s": rec.landed_at,
         "interrupted": rec.interrupted,

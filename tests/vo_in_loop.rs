@@ -1,5 +1,7 @@
-//! The VO in the closed loop: a rerun is byte-identical, and the CI gate catches a VO made
-//! worse on purpose — the regression names the metric.
+//! The VO in the closed loop, as the closed-loop issue's acceptance states it: the default scene
+//! holds within 0.10 m RMS for 60 s on VO; a VO gone blind mid-flight ends with the drone landed
+//! by the failsafe; a rerun is byte-identical; and the CI gate catches a VO made worse on
+//! purpose, naming the metric.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -114,4 +116,55 @@ fn a_degraded_vo_fails_the_suite_naming_the_metric() {
         regressions.iter().any(|l| l.contains(" → ")),
         "no regression naming a metric with its old and new value:\n{t}"
     );
+}
+
+fn run_scene(scene: &str, out: &Path) -> (Output, serde_json::Value) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let o = vobench(&[
+        "run",
+        root.join("scenes").join(scene).to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let m =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    (o, m)
+}
+
+#[test]
+fn office_hover_holds_within_ten_centimetres_on_vo() {
+    let dir = tempfile::tempdir().unwrap();
+    let (o, m) = run_scene("office_hover.toml", dir.path());
+    assert!(o.status.success(), "{}\n{m:#}", text(&o));
+    let hold = &m["hold"];
+    let rms = hold["drift_rms_m"].as_f64().unwrap();
+    assert!(
+        rms <= 0.10,
+        "hold drift {rms} m RMS with VO in the loop: {m:#}"
+    );
+    assert!(hold["duration_s"].as_f64().unwrap() >= 59.0, "{m:#}");
+    assert_eq!(m["nav"], "vo");
+    assert!(m["collision"].is_null(), "{m:#}");
+    // Honest: where the VO claims a pose, its 3σ bound covers the true error.
+    let within = m["vo"]["within_3sigma_fraction"].as_f64().unwrap();
+    assert!(
+        within >= 0.95,
+        "only {within} of claimed poses inside 3σ: {m:#}"
+    );
+}
+
+#[test]
+fn a_vo_gone_blind_mid_flight_lands_safely() {
+    let dir = tempfile::tempdir().unwrap();
+    let (o, m) = run_scene("blind_hover.toml", dir.path());
+    assert!(o.status.success(), "{}\n{m:#}", text(&o));
+    // The VO said so at once, the flight controller's failsafe landed, nothing was hit.
+    let f = &m["faults"][0];
+    assert_eq!(f["kind"], "camera_blackout");
+    assert!(f["detect_s"].as_f64().unwrap() <= 0.5, "{m:#}");
+    assert!(m["fc"]["failsafes"].as_u64().unwrap() >= 1, "{m:#}");
+    assert!(m["landed_at_s"].as_f64().unwrap() > 20.0, "{m:#}");
+    assert!(m["collision"].is_null(), "{m:#}");
+    let log = std::fs::read_to_string(dir.path().join("run.log")).unwrap();
+    assert!(log.contains("Failsafe"), "{log}");
 }

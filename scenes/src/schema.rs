@@ -861,7 +861,7 @@ impl Fault {
 }
 
 /// Pass criteria; a criterion left out is not checked.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PassCriteria {
     /// Horizontal hold drift, RMS over hold phases, m.
@@ -885,12 +885,35 @@ pub struct PassCriteria {
     /// After a fault that blinds the VO, it must report the loss within this many seconds.
     #[serde(default)]
     pub max_loss_detect_time: Option<f64>,
-    /// The drone must end on the ground, disarmed (a failsafe landing counts).
+    /// The drone must end on the ground, disarmed (a failsafe landing counts; so does never
+    /// taking off where `must_fly` is false).
     #[serde(default)]
     pub must_land: bool,
+    /// The flight controller must arm and fly. False where refusing to take off is the safe
+    /// outcome: a VO that sees nothing on the ground must not let the drone arm.
+    #[serde(default = "yes")]
+    pub must_fly: bool,
     /// The drone must never touch a wall, box or pillar.
     #[serde(default = "yes")]
     pub no_collision: bool,
+}
+
+/// A scene without `[pass]` has the defaults of an empty one: no collision, and it must fly.
+impl Default for PassCriteria {
+    fn default() -> PassCriteria {
+        PassCriteria {
+            hold_drift_rms: None,
+            hold_drift_max: None,
+            vertical_rms: None,
+            vo_ate_rmse: None,
+            min_tracked_fraction: None,
+            max_vo_resets: None,
+            max_loss_detect_time: None,
+            must_land: false,
+            must_fly: true,
+            no_collision: true,
+        }
+    }
 }
 
 fn light_grey() -> Rgb {

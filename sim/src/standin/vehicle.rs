@@ -52,6 +52,8 @@ pub struct StandinReport {
     /// Sim time of the first arming, s since boot (the vehicle's own record: unlike telemetry
     /// it does not depend on when the bench happened to read it).
     pub armed_at_s: Option<f64>,
+    /// Sim time of the first failsafe, s since boot.
+    pub failsafe_at_s: Option<f64>,
 }
 
 pub struct Vehicle {
@@ -569,6 +571,7 @@ impl Vehicle {
         if !self.nav_fresh(NAV_FAILSAFE_US) {
             self.failsafe = true;
             self.report.failsafes += 1;
+            self.report.failsafe_at_s.get_or_insert(self.report.sim_time_s);
             self.mode = Mode::Land;
             let why = if self.nav_quality_low {
                 "EKF Failsafe: external nav quality below VISO_QUAL_MIN: LAND, level"
