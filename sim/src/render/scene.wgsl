@@ -53,7 +53,16 @@ struct VsOut {
     @location(1) normal: vec3f,
     @location(2) uv: vec2f,
     @location(3) depth: f32,
+    // Light count and noise on/off, passed flat from the vertex stage. Branching on them
+    // straight from the uniform would make lavapipe (Mesa 22.x) "inline" the uniform and
+    // recompile the fragment shader on every draw — milliseconds per frame.
+    @location(4) @interpolate(flat) ctl: vec2u,
 };
+
+// The per-frame switches of the fragment stage (see VsOut.ctl).
+fn frame_ctl() -> vec2u {
+    return vec2u(min(u32(frame.ambient.w), MAX_LIGHTS), u32(frame.sensor.w > 0.5));
+}
 
 @vertex
 fn vs_main(v: VsIn) -> VsOut {
@@ -64,6 +73,7 @@ fn vs_main(v: VsIn) -> VsOut {
     o.normal = v.normal;
     o.uv = v.uv * draw.inv_period.xy;
     o.depth = (view.view * p).z;
+    o.ctl = frame_ctl();
     return o;
 }
 
@@ -71,7 +81,7 @@ fn vs_main(v: VsIn) -> VsOut {
 fn shade(i: VsOut) -> vec3f {
     let n = normalize(i.normal);
     var e = frame.ambient.rgb;
-    let count = min(u32(frame.ambient.w), MAX_LIGHTS);
+    let count = i.ctl.x;
     for (var k = 0u; k < count; k++) {
         let l = frame.lights[k];
         let to_light = l.pos_range.xyz - i.world;
@@ -114,9 +124,9 @@ fn gauss(pix: vec2u) -> f32 {
 }
 
 // The sensor: level = radiance × gain × 255, plus noise, rounded and saturated, as unorm.
-fn sensor(radiance: f32, pix: vec2u) -> f32 {
+fn sensor(radiance: f32, pix: vec2u, noise_on: u32) -> f32 {
     var level = radiance * frame.sensor.x;
-    if frame.sensor.w > 0.5 {
+    if noise_on != 0u {
         let s = max(level, 0.0);
         let sigma = sqrt(frame.sensor.y * frame.sensor.y + frame.sensor.z * min(s, 255.0));
         level += sigma * gauss(pix);
@@ -126,7 +136,7 @@ fn sensor(radiance: f32, pix: vec2u) -> f32 {
 
 @fragment
 fn fs_gray(i: VsOut) -> @location(0) f32 {
-    return sensor(luma(shade(i)), vec2u(i.clip.xy));
+    return sensor(luma(shade(i)), vec2u(i.clip.xy), i.ctl.y);
 }
 
 struct AuxOut {
@@ -139,7 +149,7 @@ struct AuxOut {
 fn fs_gray_aux(i: VsOut) -> AuxOut {
     let c = shade(i);
     var o: AuxOut;
-    o.gray = sensor(luma(c), vec2u(i.clip.xy));
+    o.gray = sensor(luma(c), vec2u(i.clip.xy), i.ctl.y);
     o.rgb = vec4f(clamp(c * frame.sensor.x / 255.0, vec3f(0.0), vec3f(1.0)), 1.0);
     o.depth = i.depth;
     return o;
@@ -171,11 +181,16 @@ struct Post {
 @group(1) @binding(2) var accum_sampler: sampler;
 @group(1) @binding(3) var<uniform> post: Post;
 
+struct FullOut {
+    @builtin(position) clip: vec4f,
+    @location(0) @interpolate(flat) ctl: vec2u,
+};
+
 @vertex
-fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4f {
+fn vs_full(@builtin(vertex_index) i: u32) -> FullOut {
     let x = f32(i32(i & 1u) * 4 - 1);
     let y = f32(i32(i >> 1u) * 4 - 1);
-    return vec4f(x, y, 0.0, 1.0);
+    return FullOut(vec4f(x, y, 0.0, 1.0), frame_ctl());
 }
 
 // Where output pixel `frag` (framebuffer coordinates) samples the undistorted image.
@@ -195,18 +210,20 @@ fn source_uv(frag: vec2f) -> vec2f {
 }
 
 @fragment
-fn fs_post(@builtin(position) frag: vec4f) -> @location(0) f32 {
+fn fs_post(f: FullOut) -> @location(0) f32 {
+    let frag = f.clip;
     let c = textureSampleLevel(accum_tex, accum_sampler, source_uv(frag.xy), 0.0);
-    return sensor(luma(c.rgb), vec2u(frag.xy));
+    return sensor(luma(c.rgb), vec2u(frag.xy), f.ctl.y);
 }
 
 @fragment
-fn fs_post_aux(@builtin(position) frag: vec4f) -> AuxOut {
+fn fs_post_aux(f: FullOut) -> AuxOut {
+    let frag = f.clip;
     let uv = source_uv(frag.xy);
     let c = textureSampleLevel(accum_tex, accum_sampler, uv, 0.0);
     let texel = vec2i(clamp(floor(uv * post.size.xy), vec2f(0.0), post.size.xy - vec2f(1.0)));
     var o: AuxOut;
-    o.gray = sensor(luma(c.rgb), vec2u(frag.xy));
+    o.gray = sensor(luma(c.rgb), vec2u(frag.xy), f.ctl.y);
     o.rgb = vec4f(clamp(c.rgb * frame.sensor.x / 255.0, vec3f(0.0), vec3f(1.0)), 1.0);
     o.depth = textureLoad(accum_tex, texel, 0).a;
     return o;
