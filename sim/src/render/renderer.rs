@@ -132,10 +132,10 @@ pub struct Frame<'a> {
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct LightU {
-    pos_range: [f32; 4],
+    pos_inv_r2: [f32; 4],
     color: [f32; 4],
-    dir_cos: [f32; 4],
-    cos_inner: [f32; 4],
+    spot: [f32; 4],
+    spot_k: [f32; 4],
 }
 
 #[repr(C)]
@@ -682,6 +682,16 @@ impl Renderer {
             }),
             write_mask: wgpu::ColorWrites::ALL,
         })];
+        // The shader specialises on these (see `LIGHTS` in scene.wgsl).
+        let noise_on = camera.noise.read > 0.0 || camera.noise.shot > 0.0;
+        let constants = [
+            ("LIGHTS", world.lights.len() as f64),
+            ("NOISE", if noise_on { 1.0 } else { 0.0 }),
+        ];
+        let fs_options = wgpu::PipelineCompilationOptions {
+            constants: &constants,
+            ..Default::default()
+        };
         let scene_pipeline = |label,
                               fs: &str,
                               targets: &[Option<wgpu::ColorTargetState>],
@@ -712,7 +722,7 @@ impl Renderer {
                 fragment: Some(wgpu::FragmentState {
                     module: &module,
                     entry_point: Some(fs),
-                    compilation_options: Default::default(),
+                    compilation_options: fs_options.clone(),
                     targets,
                 }),
                 multiview_mask: None,
@@ -760,7 +770,7 @@ impl Renderer {
             fragment: Some(wgpu::FragmentState {
                 module: &module,
                 entry_point: Some(if aux { "fs_post_aux" } else { "fs_post" }),
-                compilation_options: Default::default(),
+                compilation_options: fs_options.clone(),
                 targets: out_targets,
             }),
             multiview_mask: None,
@@ -1140,11 +1150,10 @@ impl Renderer {
             self.ambient[0] * a,
             self.ambient[1] * a,
             self.ambient[2] * a,
-            self.world_lights.len() as f32,
+            0.0,
         ];
         let [read, shot] = self.noise;
-        let on = if read > 0.0 || shot > 0.0 { 1.0 } else { 0.0 };
-        u.sensor = [self.gain * req.exposure_scale * 255.0, read, shot, on];
+        u.sensor = [self.gain * req.exposure_scale * 255.0, read, shot, 0.0];
         u.seed = noise_seed(self.seed, req.frame_index);
         for (i, (l, s)) in self.world_lights.iter().zip(&req.lights.lights).enumerate() {
             let (pos, color, intensity, range) = match l {
@@ -1164,11 +1173,14 @@ impl Renderer {
                 } => (*position, *color, *intensity, *range),
             };
             let k = intensity * s;
+            let range = range.max(1e-3);
+            // A point light: a "cone" of cosine -2, whose soft edge ends at -1, passes
+            // every direction with factor exactly 1.
             let mut lu = LightU {
-                pos_range: [pos[0], pos[1], pos[2], range.max(1e-3)],
+                pos_inv_r2: [pos[0], pos[1], pos[2], 1.0 / (range * range)],
                 color: [color[0] * k, color[1] * k, color[2] * k, 0.0],
-                dir_cos: [0.0, 0.0, -1.0, -2.0],
-                cos_inner: [-1.0; 4],
+                spot: [0.0, 0.0, -1.0, -2.0],
+                spot_k: [1.0, 0.0, 0.0, 0.0],
             };
             if let scenes::Light::Spot {
                 direction,
@@ -1182,14 +1194,13 @@ impl Renderer {
                 let outer = cone_deg.to_radians();
                 // A soft edge over the outer tenth of the cone, as a real spot has.
                 let inner = outer * 0.9;
-                lu.color[3] = 1.0;
-                lu.dir_cos = [
+                lu.spot = [
                     direction[0] / n,
                     direction[1] / n,
                     direction[2] / n,
                     outer.cos(),
                 ];
-                lu.cos_inner = [inner.cos(), 0.0, 0.0, 0.0];
+                lu.spot_k = [1.0 / (inner.cos() - outer.cos()), 0.0, 0.0, 0.0];
             }
             u.lights[i] = lu;
         }

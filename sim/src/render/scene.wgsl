@@ -9,16 +9,23 @@
 
 const MAX_LIGHTS: u32 = 16u;
 
+// Fixed per renderer (the world's light count, the camera's noise), so the shader never
+// branches on a uniform: lavapipe (Mesa 22.x) "inlines" uniforms that feed an `if` or a
+// loop bound and then recompiles the fragment shader on every draw — milliseconds per
+// frame. As pipeline constants they fold away, and the light loop unrolls.
+override LIGHTS: u32 = 0u;
+override NOISE: bool = false;
+
 struct Light {
-    pos_range: vec4f,   // xyz position (world), range
-    color: vec4f,       // rgb × intensity × run-time scale, kind (0 point, 1 spot)
-    dir_cos: vec4f,     // spot direction (unit), cos of the cone half-angle
-    cos_inner: vec4f,   // cos where the cone starts to fade
+    pos_inv_r2: vec4f,  // xyz position (world), 1 / range²
+    color: vec4f,       // rgb × intensity × run-time scale, unused
+    spot: vec4f,        // spot direction (unit), cos of the cone half-angle (points: -2)
+    spot_k: vec4f,      // 1 / (cos where the cone starts to fade − cos of the half-angle)
 };
 
 struct Frame {
-    ambient: vec4f,       // rgb × intensity × scale, light count
-    sensor: vec4f,        // gain × 255, read sigma, shot factor, noise on (1) / off (0)
+    ambient: vec4f,       // rgb × intensity × scale, unused
+    sensor: vec4f,        // gain × 255, read sigma, shot factor, unused
     seed: vec4u,          // noise seed words
     lights: array<Light, MAX_LIGHTS>,
 };
@@ -53,16 +60,7 @@ struct VsOut {
     @location(1) normal: vec3f,
     @location(2) uv: vec2f,
     @location(3) depth: f32,
-    // Light count and noise on/off, passed flat from the vertex stage. Branching on them
-    // straight from the uniform would make lavapipe (Mesa 22.x) "inline" the uniform and
-    // recompile the fragment shader on every draw — milliseconds per frame.
-    @location(4) @interpolate(flat) ctl: vec2u,
 };
-
-// The per-frame switches of the fragment stage (see VsOut.ctl).
-fn frame_ctl() -> vec2u {
-    return vec2u(min(u32(frame.ambient.w), MAX_LIGHTS), u32(frame.sensor.w > 0.5));
-}
 
 @vertex
 fn vs_main(v: VsIn) -> VsOut {
@@ -73,31 +71,46 @@ fn vs_main(v: VsIn) -> VsOut {
     o.normal = v.normal;
     o.uv = v.uv * draw.inv_period.xy;
     o.depth = (view.view * p).z;
-    o.ctl = frame_ctl();
     return o;
 }
 
-// Linear radiance of a surface point (albedo × irradiance).
+// Irradiance from one light at point `p` with unit normal `n`: Lambert, inverse-square
+// windowed smoothly to zero at the range, times the spot cone's soft edge (a point light's
+// cone factor is exactly 1). Division-free: one inverse square root.
+fn light(l: Light, n: vec3f, p: vec3f) -> vec3f {
+    let to_light = l.pos_inv_r2.xyz - p;
+    let d2 = max(dot(to_light, to_light), 1e-4);
+    let inv_d = inverseSqrt(d2);
+    let ndl = max(dot(n, to_light), 0.0) * inv_d;
+    let x2 = d2 * l.pos_inv_r2.w;
+    let window = clamp(1.0 - x2 * x2, 0.0, 1.0);
+    let t = clamp((-dot(to_light, l.spot.xyz) * inv_d - l.spot.w) * l.spot_k.x, 0.0, 1.0);
+    let cone = t * t * (3.0 - 2.0 * t);
+    return l.color.rgb * (ndl * window * window * inv_d * inv_d * cone);
+}
+
+// Linear radiance of a surface point (albedo × irradiance). Unrolled by hand with constant
+// indices: LIGHTS is a pipeline constant, so the unused lines fold away.
 fn shade(i: VsOut) -> vec3f {
     let n = normalize(i.normal);
+    let p = i.world;
     var e = frame.ambient.rgb;
-    let count = i.ctl.x;
-    for (var k = 0u; k < count; k++) {
-        let l = frame.lights[k];
-        let to_light = l.pos_range.xyz - i.world;
-        let d2 = max(dot(to_light, to_light), 1e-4);
-        let d = sqrt(d2);
-        let dir = to_light / d;
-        let ndl = max(dot(n, dir), 0.0);
-        // Inverse-square, windowed smoothly to zero at the range.
-        let x = d / l.pos_range.w;
-        let window = clamp(1.0 - x * x * x * x, 0.0, 1.0);
-        var a = ndl * window * window / d2;
-        if l.color.w > 0.5 {
-            a *= smoothstep(l.dir_cos.w, l.cos_inner.x, dot(-dir, l.dir_cos.xyz));
-        }
-        e += l.color.rgb * a;
-    }
+    if LIGHTS > 0u { e += light(frame.lights[0], n, p); }
+    if LIGHTS > 1u { e += light(frame.lights[1], n, p); }
+    if LIGHTS > 2u { e += light(frame.lights[2], n, p); }
+    if LIGHTS > 3u { e += light(frame.lights[3], n, p); }
+    if LIGHTS > 4u { e += light(frame.lights[4], n, p); }
+    if LIGHTS > 5u { e += light(frame.lights[5], n, p); }
+    if LIGHTS > 6u { e += light(frame.lights[6], n, p); }
+    if LIGHTS > 7u { e += light(frame.lights[7], n, p); }
+    if LIGHTS > 8u { e += light(frame.lights[8], n, p); }
+    if LIGHTS > 9u { e += light(frame.lights[9], n, p); }
+    if LIGHTS > 10u { e += light(frame.lights[10], n, p); }
+    if LIGHTS > 11u { e += light(frame.lights[11], n, p); }
+    if LIGHTS > 12u { e += light(frame.lights[12], n, p); }
+    if LIGHTS > 13u { e += light(frame.lights[13], n, p); }
+    if LIGHTS > 14u { e += light(frame.lights[14], n, p); }
+    if LIGHTS > 15u { e += light(frame.lights[15], n, p); }
     let albedo = textureSample(albedo_tex, tex_sampler, i.uv).rgb * draw.tint.rgb;
     return albedo * e;
 }
@@ -124,9 +137,9 @@ fn gauss(pix: vec2u) -> f32 {
 }
 
 // The sensor: level = radiance × gain × 255, plus noise, rounded and saturated, as unorm.
-fn sensor(radiance: f32, pix: vec2u, noise_on: u32) -> f32 {
+fn sensor(radiance: f32, pix: vec2u) -> f32 {
     var level = radiance * frame.sensor.x;
-    if noise_on != 0u {
+    if NOISE {
         let s = max(level, 0.0);
         let sigma = sqrt(frame.sensor.y * frame.sensor.y + frame.sensor.z * min(s, 255.0));
         level += sigma * gauss(pix);
@@ -136,7 +149,7 @@ fn sensor(radiance: f32, pix: vec2u, noise_on: u32) -> f32 {
 
 @fragment
 fn fs_gray(i: VsOut) -> @location(0) f32 {
-    return sensor(luma(shade(i)), vec2u(i.clip.xy), i.ctl.y);
+    return sensor(luma(shade(i)), vec2u(i.clip.xy));
 }
 
 struct AuxOut {
@@ -149,7 +162,7 @@ struct AuxOut {
 fn fs_gray_aux(i: VsOut) -> AuxOut {
     let c = shade(i);
     var o: AuxOut;
-    o.gray = sensor(luma(c), vec2u(i.clip.xy), i.ctl.y);
+    o.gray = sensor(luma(c), vec2u(i.clip.xy));
     o.rgb = vec4f(clamp(c * frame.sensor.x / 255.0, vec3f(0.0), vec3f(1.0)), 1.0);
     o.depth = i.depth;
     return o;
@@ -181,16 +194,11 @@ struct Post {
 @group(1) @binding(2) var accum_sampler: sampler;
 @group(1) @binding(3) var<uniform> post: Post;
 
-struct FullOut {
-    @builtin(position) clip: vec4f,
-    @location(0) @interpolate(flat) ctl: vec2u,
-};
-
 @vertex
-fn vs_full(@builtin(vertex_index) i: u32) -> FullOut {
+fn vs_full(@builtin(vertex_index) i: u32) -> @builtin(position) vec4f {
     let x = f32(i32(i & 1u) * 4 - 1);
     let y = f32(i32(i >> 1u) * 4 - 1);
-    return FullOut(vec4f(x, y, 0.0, 1.0), frame_ctl());
+    return vec4f(x, y, 0.0, 1.0);
 }
 
 // Where output pixel `frag` (framebuffer coordinates) samples the undistorted image.
@@ -210,20 +218,18 @@ fn source_uv(frag: vec2f) -> vec2f {
 }
 
 @fragment
-fn fs_post(f: FullOut) -> @location(0) f32 {
-    let frag = f.clip;
+fn fs_post(@builtin(position) frag: vec4f) -> @location(0) f32 {
     let c = textureSampleLevel(accum_tex, accum_sampler, source_uv(frag.xy), 0.0);
-    return sensor(luma(c.rgb), vec2u(frag.xy), f.ctl.y);
+    return sensor(luma(c.rgb), vec2u(frag.xy));
 }
 
 @fragment
-fn fs_post_aux(f: FullOut) -> AuxOut {
-    let frag = f.clip;
+fn fs_post_aux(@builtin(position) frag: vec4f) -> AuxOut {
     let uv = source_uv(frag.xy);
     let c = textureSampleLevel(accum_tex, accum_sampler, uv, 0.0);
     let texel = vec2i(clamp(floor(uv * post.size.xy), vec2f(0.0), post.size.xy - vec2f(1.0)));
     var o: AuxOut;
-    o.gray = sensor(luma(c.rgb), vec2u(frag.xy), f.ctl.y);
+    o.gray = sensor(luma(c.rgb), vec2u(frag.xy));
     o.rgb = vec4f(clamp(c.rgb * frame.sensor.x / 255.0, vec3f(0.0), vec3f(1.0)), 1.0);
     o.depth = textureLoad(accum_tex, texel, 0).a;
     return o;
