@@ -221,6 +221,43 @@ fn a_textured_wall_has_many_times_the_gradient_of_a_plain_one() {
 }
 
 #[test]
+fn a_spot_lights_only_its_cone() {
+    let run = |direction: &str| {
+        let s = scene(
+            "[materials.walls]\nkind = \"plain\"\ncolor = [0.8, 0.8, 0.8]\n",
+            &format!(
+                "{ROOM}\n[world.ambient]\nintensity = 0.0\n\
+                 [[world.lights]]\nkind = \"spot\"\nposition = [0.0, 0.0, 1.5]\n\
+                 direction = {direction}\ncone_deg = 10.0\nintensity = 10.0\nrange = 12.0\n"
+            ),
+            NO_NOISE,
+        );
+        let (mut r, w) = renderer(&s, RenderOptions::default());
+        let lights = LightState::new(&w);
+        let pose = looking_east(&r, [0.0, 0.0, 1.5], 0.0, 0.0);
+        let f = r.render(&FrameRequest::still(&pose, &lights, 0)).unwrap();
+        let patch = |cx: usize, cy: usize| {
+            let mut v = Vec::new();
+            for y in cy - 5..cy + 5 {
+                v.extend_from_slice(&f.gray[y * 640 + cx - 5..y * 640 + cx + 5]);
+            }
+            mean(&v)
+        };
+        // The optical axis hits the wall inside the 10° cone; 200 px off it is far outside.
+        (patch(320, 240), patch(120, 240), patch(520, 240))
+    };
+    let (centre, left, right) = run("[1.0, 0.0, 0.0]");
+    eprintln!("spot towards the wall: centre {centre:.1}, off-axis {left:.1} / {right:.1}");
+    assert!(centre > 20.0, "centre {centre}");
+    assert!(
+        left < 1.0 && right < 1.0,
+        "outside the cone: {left}, {right}"
+    );
+    let (centre, _, _) = run("[-1.0, 0.0, 0.0]");
+    assert!(centre < 1.0, "spot turned away, centre {centre}");
+}
+
+#[test]
 fn a_dark_corridor_is_dark_with_visible_noise() {
     let s = scene(
         "[materials.concrete]\nkind = \"noise\"\ncolor = [0.6, 0.6, 0.6]\ncontrast = 0.4\nscale = 0.08\n",

@@ -684,8 +684,12 @@ impl Renderer {
         })];
         // The shader specialises on these (see `LIGHTS` in scene.wgsl).
         let noise_on = camera.noise.read > 0.0 || camera.noise.shot > 0.0;
+        let spots = world.lights.iter().enumerate().fold(0u32, |m, (i, l)| {
+            m | (u32::from(matches!(l, scenes::Light::Spot { .. })) << i)
+        });
         let constants = [
             ("LIGHTS", world.lights.len() as f64),
+            ("SPOTS", spots as f64),
             ("NOISE", if noise_on { 1.0 } else { 0.0 }),
         ];
         let fs_options = wgpu::PipelineCompilationOptions {
@@ -1174,8 +1178,6 @@ impl Renderer {
             };
             let k = intensity * s;
             let range = range.max(1e-3);
-            // A point light: a "cone" of cosine -2, whose soft edge ends at -1, passes
-            // every direction with factor exactly 1.
             let mut lu = LightU {
                 pos_inv_r2: [pos[0], pos[1], pos[2], 1.0 / (range * range)],
                 color: [color[0] * k, color[1] * k, color[2] * k, 0.0],

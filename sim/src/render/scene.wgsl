@@ -14,6 +14,8 @@ const MAX_LIGHTS: u32 = 16u;
 // loop bound and then recompiles the fragment shader on every draw — milliseconds per
 // frame. As pipeline constants they fold away, and the light loop unrolls.
 override LIGHTS: u32 = 0u;
+// Bit k set: light k is a spot (only spots pay for the cone).
+override SPOTS: u32 = 0u;
 override NOISE: bool = false;
 
 struct Light {
@@ -75,42 +77,45 @@ fn vs_main(v: VsIn) -> VsOut {
 }
 
 // Irradiance from one light at point `p` with unit normal `n`: Lambert, inverse-square
-// windowed smoothly to zero at the range, times the spot cone's soft edge (a point light's
-// cone factor is exactly 1). Division-free: one inverse square root.
-fn light(l: Light, n: vec3f, p: vec3f) -> vec3f {
+// windowed smoothly to zero at the range, times a spot's soft-edged cone. Division-free:
+// one inverse square root.
+fn light(l: Light, n: vec3f, p: vec3f, spot: bool) -> vec3f {
     let to_light = l.pos_inv_r2.xyz - p;
     let d2 = max(dot(to_light, to_light), 1e-4);
     let inv_d = inverseSqrt(d2);
     let ndl = max(dot(n, to_light), 0.0) * inv_d;
     let x2 = d2 * l.pos_inv_r2.w;
     let window = clamp(1.0 - x2 * x2, 0.0, 1.0);
-    let t = clamp((-dot(to_light, l.spot.xyz) * inv_d - l.spot.w) * l.spot_k.x, 0.0, 1.0);
-    let cone = t * t * (3.0 - 2.0 * t);
-    return l.color.rgb * (ndl * window * window * inv_d * inv_d * cone);
+    var a = ndl * window * window * inv_d * inv_d;
+    if spot {
+        let t = clamp((-dot(to_light, l.spot.xyz) * inv_d - l.spot.w) * l.spot_k.x, 0.0, 1.0);
+        a *= t * t * (3.0 - 2.0 * t);
+    }
+    return l.color.rgb * a;
 }
 
 // Linear radiance of a surface point (albedo × irradiance). Unrolled by hand with constant
-// indices: LIGHTS is a pipeline constant, so the unused lines fold away.
+// indices: LIGHTS and SPOTS are pipeline constants, so the unused lines fold away.
 fn shade(i: VsOut) -> vec3f {
     let n = normalize(i.normal);
     let p = i.world;
     var e = frame.ambient.rgb;
-    if LIGHTS > 0u { e += light(frame.lights[0], n, p); }
-    if LIGHTS > 1u { e += light(frame.lights[1], n, p); }
-    if LIGHTS > 2u { e += light(frame.lights[2], n, p); }
-    if LIGHTS > 3u { e += light(frame.lights[3], n, p); }
-    if LIGHTS > 4u { e += light(frame.lights[4], n, p); }
-    if LIGHTS > 5u { e += light(frame.lights[5], n, p); }
-    if LIGHTS > 6u { e += light(frame.lights[6], n, p); }
-    if LIGHTS > 7u { e += light(frame.lights[7], n, p); }
-    if LIGHTS > 8u { e += light(frame.lights[8], n, p); }
-    if LIGHTS > 9u { e += light(frame.lights[9], n, p); }
-    if LIGHTS > 10u { e += light(frame.lights[10], n, p); }
-    if LIGHTS > 11u { e += light(frame.lights[11], n, p); }
-    if LIGHTS > 12u { e += light(frame.lights[12], n, p); }
-    if LIGHTS > 13u { e += light(frame.lights[13], n, p); }
-    if LIGHTS > 14u { e += light(frame.lights[14], n, p); }
-    if LIGHTS > 15u { e += light(frame.lights[15], n, p); }
+    if LIGHTS > 0u { e += light(frame.lights[0], n, p, (SPOTS & 1u) != 0u); }
+    if LIGHTS > 1u { e += light(frame.lights[1], n, p, (SPOTS & 2u) != 0u); }
+    if LIGHTS > 2u { e += light(frame.lights[2], n, p, (SPOTS & 4u) != 0u); }
+    if LIGHTS > 3u { e += light(frame.lights[3], n, p, (SPOTS & 8u) != 0u); }
+    if LIGHTS > 4u { e += light(frame.lights[4], n, p, (SPOTS & 16u) != 0u); }
+    if LIGHTS > 5u { e += light(frame.lights[5], n, p, (SPOTS & 32u) != 0u); }
+    if LIGHTS > 6u { e += light(frame.lights[6], n, p, (SPOTS & 64u) != 0u); }
+    if LIGHTS > 7u { e += light(frame.lights[7], n, p, (SPOTS & 128u) != 0u); }
+    if LIGHTS > 8u { e += light(frame.lights[8], n, p, (SPOTS & 256u) != 0u); }
+    if LIGHTS > 9u { e += light(frame.lights[9], n, p, (SPOTS & 512u) != 0u); }
+    if LIGHTS > 10u { e += light(frame.lights[10], n, p, (SPOTS & 1024u) != 0u); }
+    if LIGHTS > 11u { e += light(frame.lights[11], n, p, (SPOTS & 2048u) != 0u); }
+    if LIGHTS > 12u { e += light(frame.lights[12], n, p, (SPOTS & 4096u) != 0u); }
+    if LIGHTS > 13u { e += light(frame.lights[13], n, p, (SPOTS & 8192u) != 0u); }
+    if LIGHTS > 14u { e += light(frame.lights[14], n, p, (SPOTS & 16384u) != 0u); }
+    if LIGHTS > 15u { e += light(frame.lights[15], n, p, (SPOTS & 32768u) != 0u); }
     let albedo = textureSample(albedo_tex, tex_sampler, i.uv).rgb * draw.tint.rgb;
     return albedo * e;
 }
