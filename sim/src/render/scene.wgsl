@@ -124,21 +124,24 @@ fn luma(c: vec3f) -> f32 {
     return dot(c, vec3f(0.2126, 0.7152, 0.0722));
 }
 
-// PCG-style 3D hash (Jarzynski & Olano 2020): well mixed, integer-exact, deterministic.
-fn pcg3d(v0: vec3u) -> vec3u {
-    var v = v0 * 1664525u + 1013904223u;
-    v.x += v.y * v.z; v.y += v.z * v.x; v.z += v.x * v.y;
-    v ^= v >> vec3u(16u);
-    v.x += v.y * v.z; v.y += v.z * v.x; v.z += v.x * v.y;
-    return v;
+// A well-mixed 32-bit integer hash (Wellons' "lowbias32"): two multiplies.
+fn hash32(v: u32) -> u32 {
+    var x = v;
+    x ^= x >> 16u;
+    x *= 0x7feb352du;
+    x ^= x >> 15u;
+    x *= 0x846ca68bu;
+    x ^= x >> 16u;
+    return x;
 }
 
-// One standard normal sample per pixel per frame (Box–Muller).
+// One standard normal sample per pixel per frame, from one hash of (pixel, frame seed): the
+// sum of its four bytes (Irwin–Hall, n = 4: mean 510, sd 147.8) is close to Gaussian out to
+// ±3.4σ, and needs no log, cos or square root.
 fn gauss(pix: vec2u) -> f32 {
-    let h = pcg3d(vec3u(pix.x ^ frame.seed.y, pix.y ^ frame.seed.z, frame.seed.x));
-    let u1 = (f32(h.x >> 8u) + 0.5) * (1.0 / 16777216.0);
-    let u2 = f32(h.y >> 8u) * (1.0 / 16777216.0);
-    return sqrt(-2.0 * log(u1)) * cos(6.2831853 * u2);
+    let h = hash32(hash32((pix.x | (pix.y << 16u)) ^ frame.seed.x) ^ frame.seed.y);
+    let s = (h & 0xffu) + ((h >> 8u) & 0xffu) + ((h >> 16u) & 0xffu) + (h >> 24u);
+    return (f32(s) - 510.0) * (1.0 / 147.80054);
 }
 
 // The sensor: level = radiance × gain × 255, plus noise, rounded and saturated, as unorm.
