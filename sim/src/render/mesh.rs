@@ -60,9 +60,13 @@ fn cross(a: V3, b: V3) -> V3 {
 impl Mesh {
     pub fn from_world(world: &World) -> Mesh {
         let mut order: Vec<usize> = (0..world.solids.len()).collect();
+        // Obstacles before the room and corridor shells around them: drawn first, the
+        // nearer surfaces win the depth test early and the walls behind them are never
+        // shaded (each shaded pixel costs on a software rasteriser).
         order.sort_by(|&a, &b| {
             let (sa, sb) = (&world.solids[a], &world.solids[b]);
-            (sa.material, &sa.owner, a).cmp(&(sb.material, &sb.owner, b))
+            let shell = |s: &crate::world::Solid| s.role != crate::world::Role::Obstacle;
+            (shell(sa), sa.material, &sa.owner, a).cmp(&(shell(sb), sb.material, &sb.owner, b))
         });
         let mut m = Mesh::default();
         for i in order {
