@@ -9,16 +9,25 @@
 
 const MAX_LIGHTS: u32 = 16u;
 
+// Fixed per renderer (the world's light count, the camera's noise), so the shader never
+// branches on a uniform: lavapipe (Mesa 22.x) "inlines" uniforms that feed an `if` or a
+// loop bound and then recompiles the fragment shader on every draw — milliseconds per
+// frame. As pipeline constants they fold away, and the light loop unrolls.
+override LIGHTS: u32 = 0u;
+// Bit k set: light k is a spot (only spots pay for the cone).
+override SPOTS: u32 = 0u;
+override NOISE: bool = false;
+
 struct Light {
-    pos_range: vec4f,   // xyz position (world), range
-    color: vec4f,       // rgb × intensity × run-time scale, kind (0 point, 1 spot)
-    dir_cos: vec4f,     // spot direction (unit), cos of the cone half-angle
-    cos_inner: vec4f,   // cos where the cone starts to fade
+    pos_inv_r2: vec4f,  // xyz position (world), 1 / range²
+    color: vec4f,       // rgb × intensity × run-time scale, unused
+    spot: vec4f,        // spot direction (unit), cos of the cone half-angle (points: -2)
+    spot_k: vec4f,      // 1 / (cos where the cone starts to fade − cos of the half-angle)
 };
 
 struct Frame {
-    ambient: vec4f,       // rgb × intensity × scale, light count
-    sensor: vec4f,        // gain × 255, read sigma, shot factor, noise on (1) / off (0)
+    ambient: vec4f,       // rgb × intensity × scale, unused
+    sensor: vec4f,        // gain × 255, read sigma, shot factor, unused
     seed: vec4u,          // noise seed words
     lights: array<Light, MAX_LIGHTS>,
 };
@@ -67,27 +76,46 @@ fn vs_main(v: VsIn) -> VsOut {
     return o;
 }
 
-// Linear radiance of a surface point (albedo × irradiance).
+// Irradiance from one light at point `p` with unit normal `n`: Lambert, inverse-square
+// windowed smoothly to zero at the range, times a spot's soft-edged cone. Division-free:
+// one inverse square root.
+fn light(l: Light, n: vec3f, p: vec3f, spot: bool) -> vec3f {
+    let to_light = l.pos_inv_r2.xyz - p;
+    let d2 = max(dot(to_light, to_light), 1e-4);
+    let inv_d = inverseSqrt(d2);
+    let ndl = max(dot(n, to_light), 0.0) * inv_d;
+    let x2 = d2 * l.pos_inv_r2.w;
+    let window = clamp(1.0 - x2 * x2, 0.0, 1.0);
+    var a = ndl * window * window * inv_d * inv_d;
+    if spot {
+        let t = clamp((-dot(to_light, l.spot.xyz) * inv_d - l.spot.w) * l.spot_k.x, 0.0, 1.0);
+        a *= t * t * (3.0 - 2.0 * t);
+    }
+    return l.color.rgb * a;
+}
+
+// Linear radiance of a surface point (albedo × irradiance). Unrolled by hand with constant
+// indices: LIGHTS and SPOTS are pipeline constants, so the unused lines fold away.
 fn shade(i: VsOut) -> vec3f {
     let n = normalize(i.normal);
+    let p = i.world;
     var e = frame.ambient.rgb;
-    let count = min(u32(frame.ambient.w), MAX_LIGHTS);
-    for (var k = 0u; k < count; k++) {
-        let l = frame.lights[k];
-        let to_light = l.pos_range.xyz - i.world;
-        let d2 = max(dot(to_light, to_light), 1e-4);
-        let d = sqrt(d2);
-        let dir = to_light / d;
-        let ndl = max(dot(n, dir), 0.0);
-        // Inverse-square, windowed smoothly to zero at the range.
-        let x = d / l.pos_range.w;
-        let window = clamp(1.0 - x * x * x * x, 0.0, 1.0);
-        var a = ndl * window * window / d2;
-        if l.color.w > 0.5 {
-            a *= smoothstep(l.dir_cos.w, l.cos_inner.x, dot(-dir, l.dir_cos.xyz));
-        }
-        e += l.color.rgb * a;
-    }
+    if LIGHTS > 0u { e += light(frame.lights[0], n, p, (SPOTS & 1u) != 0u); }
+    if LIGHTS > 1u { e += light(frame.lights[1], n, p, (SPOTS & 2u) != 0u); }
+    if LIGHTS > 2u { e += light(frame.lights[2], n, p, (SPOTS & 4u) != 0u); }
+    if LIGHTS > 3u { e += light(frame.lights[3], n, p, (SPOTS & 8u) != 0u); }
+    if LIGHTS > 4u { e += light(frame.lights[4], n, p, (SPOTS & 16u) != 0u); }
+    if LIGHTS > 5u { e += light(frame.lights[5], n, p, (SPOTS & 32u) != 0u); }
+    if LIGHTS > 6u { e += light(frame.lights[6], n, p, (SPOTS & 64u) != 0u); }
+    if LIGHTS > 7u { e += light(frame.lights[7], n, p, (SPOTS & 128u) != 0u); }
+    if LIGHTS > 8u { e += light(frame.lights[8], n, p, (SPOTS & 256u) != 0u); }
+    if LIGHTS > 9u { e += light(frame.lights[9], n, p, (SPOTS & 512u) != 0u); }
+    if LIGHTS > 10u { e += light(frame.lights[10], n, p, (SPOTS & 1024u) != 0u); }
+    if LIGHTS > 11u { e += light(frame.lights[11], n, p, (SPOTS & 2048u) != 0u); }
+    if LIGHTS > 12u { e += light(frame.lights[12], n, p, (SPOTS & 4096u) != 0u); }
+    if LIGHTS > 13u { e += light(frame.lights[13], n, p, (SPOTS & 8192u) != 0u); }
+    if LIGHTS > 14u { e += light(frame.lights[14], n, p, (SPOTS & 16384u) != 0u); }
+    if LIGHTS > 15u { e += light(frame.lights[15], n, p, (SPOTS & 32768u) != 0u); }
     let albedo = textureSample(albedo_tex, tex_sampler, i.uv).rgb * draw.tint.rgb;
     return albedo * e;
 }
@@ -96,27 +124,30 @@ fn luma(c: vec3f) -> f32 {
     return dot(c, vec3f(0.2126, 0.7152, 0.0722));
 }
 
-// PCG-style 3D hash (Jarzynski & Olano 2020): well mixed, integer-exact, deterministic.
-fn pcg3d(v0: vec3u) -> vec3u {
-    var v = v0 * 1664525u + 1013904223u;
-    v.x += v.y * v.z; v.y += v.z * v.x; v.z += v.x * v.y;
-    v ^= v >> vec3u(16u);
-    v.x += v.y * v.z; v.y += v.z * v.x; v.z += v.x * v.y;
-    return v;
+// A well-mixed 32-bit integer hash (Wellons' "lowbias32"): two multiplies.
+fn hash32(v: u32) -> u32 {
+    var x = v;
+    x ^= x >> 16u;
+    x *= 0x7feb352du;
+    x ^= x >> 15u;
+    x *= 0x846ca68bu;
+    x ^= x >> 16u;
+    return x;
 }
 
-// One standard normal sample per pixel per frame (Box–Muller).
+// One standard normal sample per pixel per frame, from one hash of (pixel, frame seed): the
+// sum of its four bytes (Irwin–Hall, n = 4: mean 510, sd 147.8) is close to Gaussian out to
+// ±3.4σ, and needs no log, cos or square root.
 fn gauss(pix: vec2u) -> f32 {
-    let h = pcg3d(vec3u(pix.x ^ frame.seed.y, pix.y ^ frame.seed.z, frame.seed.x));
-    let u1 = (f32(h.x >> 8u) + 0.5) * (1.0 / 16777216.0);
-    let u2 = f32(h.y >> 8u) * (1.0 / 16777216.0);
-    return sqrt(-2.0 * log(u1)) * cos(6.2831853 * u2);
+    let h = hash32(hash32((pix.x | (pix.y << 16u)) ^ frame.seed.x) ^ frame.seed.y);
+    let s = (h & 0xffu) + ((h >> 8u) & 0xffu) + ((h >> 16u) & 0xffu) + (h >> 24u);
+    return (f32(s) - 510.0) * (1.0 / 147.80054);
 }
 
 // The sensor: level = radiance × gain × 255, plus noise, rounded and saturated, as unorm.
 fn sensor(radiance: f32, pix: vec2u) -> f32 {
     var level = radiance * frame.sensor.x;
-    if frame.sensor.w > 0.5 {
+    if NOISE {
         let s = max(level, 0.0);
         let sigma = sqrt(frame.sensor.y * frame.sensor.y + frame.sensor.z * min(s, 255.0));
         level += sigma * gauss(pix);
