@@ -28,6 +28,30 @@ pub struct MavlinkVehicle {
     pub late_steps: u64,
 }
 
+/// Acknowledge at once what has been read. The bench's MAVLink library leaves Nagle's algorithm
+/// on, so its next small message waits for our ACK, and Linux delays ACKs by up to 40 ms: in
+/// a lockstep where each step waits for the bench's bytes that would cost milliseconds a step.
+/// Linux clears the flag after each receive, so it is set again after every read.
+fn quick_ack(s: &TcpStream) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        let one: libc::c_int = 1;
+        // SAFETY: a valid socket fd and a correctly sized option value.
+        unsafe {
+            libc::setsockopt(
+                s.as_raw_fd(),
+                libc::IPPROTO_TCP,
+                libc::TCP_QUICKACK,
+                (&one as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            );
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = s;
+}
+
 /// How long a step waits for MAVLink bytes the simulation says it has already written.
 const LINK_WAIT: Duration = Duration::from_secs(2);
 
@@ -85,6 +109,7 @@ impl MavlinkVehicle {
                         .map_err(|e| StandinError::Io(e.to_string()))?;
                     s.set_nodelay(true)
                         .map_err(|e| StandinError::Io(e.to_string()))?;
+                    quick_ack(&s);
                     self.stream = Some(s);
                     return Ok(());
                 }
@@ -124,17 +149,50 @@ impl MavlinkVehicle {
                     Ok(n) => {
                         self.rx.extend_from_slice(&buf[..n]);
                         self.received += n as u64;
+                        quick_ack(s);
                     }
                     Err(e) if e.kind() == ErrorKind::WouldBlock => {
                         let short = until.is_some_and(|u| self.received < u);
+                        let left = deadline.saturating_duration_since(Instant::now());
                         if !short {
                             break;
                         }
-                        if Instant::now() >= deadline {
+                        if left.is_zero() {
                             self.late_steps += 1;
                             break;
                         }
-                        std::thread::sleep(Duration::from_micros(50));
+                        // Bytes still in loopback's queue: block on them (woken the moment
+                        // they land, unlike a sleep), then go back to non-blocking reads.
+                        let got = s
+                            .set_nonblocking(false)
+                            .and_then(|()| s.set_read_timeout(Some(left)))
+                            .and_then(|()| s.read(&mut buf));
+                        let _ = s.set_nonblocking(true);
+                        match got {
+                            Ok(0) => {
+                                closed = true;
+                                break;
+                            }
+                            Ok(n) => {
+                                self.rx.extend_from_slice(&buf[..n]);
+                                self.received += n as u64;
+                                quick_ack(s);
+                            }
+                            Err(e)
+                                if matches!(
+                                    e.kind(),
+                                    ErrorKind::WouldBlock | ErrorKind::TimedOut
+                                ) =>
+                            {
+                                self.late_steps += 1;
+                                break;
+                            }
+                            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                            Err(_) => {
+                                closed = true;
+                                break;
+                            }
+                        }
                     }
                     Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                     Err(_) => {
@@ -154,6 +212,7 @@ impl MavlinkVehicle {
             && s.set_nonblocking(true).is_ok()
         {
             let _ = s.set_nodelay(true);
+            quick_ack(&s);
             self.stream = Some(s);
         }
         let mut out = Vec::new();

@@ -571,7 +571,9 @@ impl Vehicle {
         if !self.nav_fresh(NAV_FAILSAFE_US) {
             self.failsafe = true;
             self.report.failsafes += 1;
-            self.report.failsafe_at_s.get_or_insert(self.report.sim_time_s);
+            self.report
+                .failsafe_at_s
+                .get_or_insert(self.report.sim_time_s);
             self.mode = Mode::Land;
             let why = if self.nav_quality_low {
                 "EKF Failsafe: external nav quality below VISO_QUAL_MIN: LAND, level"
