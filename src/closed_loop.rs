@@ -231,6 +231,12 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
         last_t = t;
         let pose = Isometry3::from_parts(Translation3::from(s.position - home_xyz), s.attitude);
 
+        if let Some(c) = camera.as_mut() {
+            c.remember_pose(
+                t_us,
+                Isometry3::from_parts(Translation3::from(s.position), s.attitude),
+            );
+        }
         if let Some(c) = camera.as_mut()
             && scene.vo.use_imu
         {
@@ -444,7 +450,42 @@ struct CameraInLoop {
     last: Vec<u8>,
     frame_index: u64,
     adapter: String,
+    /// The body's recent world poses, for motion blur over the exposure.
+    recent: PoseHistory,
 }
+
+/// The body's world poses at the last physics steps, by sim time.
+#[derive(Default)]
+struct PoseHistory(VecDeque<(u64, Isometry3<f64>)>);
+
+impl PoseHistory {
+    fn push(&mut self, t_us: u64, world_from_body: Isometry3<f64>) {
+        self.0.push_back((t_us, world_from_body));
+        while self
+            .0
+            .front()
+            .is_some_and(|(t, _)| t + BLUR_HISTORY_US < t_us)
+        {
+            self.0.pop_front();
+        }
+    }
+
+    /// The pose at `t_us`, interpolated between the steps around it; the oldest one before the
+    /// history, `None` after its end.
+    fn at(&self, t_us: f64) -> Option<Isometry3<f64>> {
+        let k = self.0.iter().position(|(t, _)| *t as f64 >= t_us)?;
+        let (t1, p1) = self.0[k];
+        if k == 0 || t1 as f64 == t_us {
+            return Some(p1);
+        }
+        let (t0, p0) = self.0[k - 1];
+        let a = (t_us - t0 as f64) / (t1 - t0).max(1) as f64;
+        Some(p0.lerp_slerp(&p1, a))
+    }
+}
+
+/// How much pose history motion blur may reach back over, µs.
+const BLUR_HISTORY_US: u64 = 200_000;
 
 impl CameraInLoop {
     fn new(scene: &Scenario, seed: u64) -> Result<CameraInLoop> {
@@ -488,7 +529,12 @@ impl CameraInLoop {
             last: Vec::new(),
             frame_index: 0,
             adapter,
+            recent: PoseHistory::default(),
         })
+    }
+
+    fn remember_pose(&mut self, t_us: u64, world_from_body: Isometry3<f64>) {
+        self.recent.push(t_us, world_from_body);
     }
 
     fn frame(
@@ -510,7 +556,24 @@ impl CameraInLoop {
             self.last.clear();
             self.last.resize(w * h, 0);
         } else {
+            // Motion blur: sub-frames over the exposure, which ends at capture (the loop has
+            // no future poses; `vobench render` centres it on the flight path instead).
+            let shift = cond.blur_exposure.map_or(0.0, |e| e as f64 / 2.0);
+            let times = cond.subframe_times(t, scene.camera.blur_samples);
+            let poses: Vec<Isometry3<f64>> = if times.len() < 2 {
+                vec![pose]
+            } else {
+                times
+                    .into_iter()
+                    .map(|ts| {
+                        self.recent
+                            .at((ts - shift) * 1e6)
+                            .map_or(pose, |b| self.model.world_from_camera(&b))
+                    })
+                    .collect()
+            };
             let mut req = sim::render::FrameRequest::still(&pose, &cond.lights, self.frame_index);
+            req.poses = &poses;
             req.exposure_scale = cond.exposure_scale;
             req.plain_surfaces = &cond.plain_surfaces;
             let frame = self
@@ -698,4 +761,24 @@ fn command_msg(cmd: &FcCommand) -> MavMessage {
 /// The 3×3 position block of a 6×6 covariance.
 pub fn position_block(c: &nalgebra::Matrix6<f64>) -> Matrix3<f64> {
     c.fixed_view::<3, 3>(0, 0).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn motion_blur_poses_interpolate_between_physics_steps() {
+        let mut h = PoseHistory::default();
+        for k in 0..400u64 {
+            let x = k as f64 * 0.001; // 1 mm per 1 ms step
+            h.push(k * 1000, Isometry3::translation(x, 0.0, 0.0));
+        }
+        // Only the last 200 ms are kept.
+        assert!((h.at(0.0).unwrap().translation.x - 0.199).abs() < 1e-12);
+        let mid = h.at(350_500.0).unwrap();
+        assert!((mid.translation.x - 0.3505).abs() < 1e-9, "{mid}");
+        assert_eq!(h.at(399_000.0).unwrap().translation.x, 0.399);
+        assert!(h.at(400_001.0).is_none(), "no poses from the future");
+    }
 }
