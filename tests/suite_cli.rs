@@ -4,22 +4,14 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod common;
+use common::{shortened, text, write_scene};
+
 /// A copy of a committed scene, shortened to `hold_s` of hold, under a new name.
 fn short_scene(dir: &Path, from: &str, name: &str, hold_s: f64) -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("scenes").join(from)).unwrap();
-    let mut t: toml::Table = text.parse().unwrap();
+    let mut t = shortened(from, hold_s);
     t.insert("name".into(), name.into());
-    t.insert("duration".into(), (hold_s + 8.0).into());
-    for step in t["mission"].as_array_mut().unwrap() {
-        let s = step.as_table_mut().unwrap();
-        if s["action"].as_str() == Some("hold") {
-            s.insert("duration".into(), hold_s.into());
-        }
-    }
-    let p = dir.join(format!("{name}.toml"));
-    std::fs::write(&p, toml::to_string(&t).unwrap()).unwrap();
-    p
+    write_scene(dir, &format!("{name}.toml"), &t)
 }
 
 fn suite(args: &[&str], extra: &[&Path]) -> Output {
@@ -29,14 +21,6 @@ fn suite(args: &[&str], extra: &[&Path]) -> Output {
         c.arg(p);
     }
     c.output().unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 #[test]

@@ -6,26 +6,18 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod common;
+use common::{shortened, text, write_scene};
+
 /// office_hover, shortened to `hold_s` of hold, with `max_features` for the VO.
 fn hover(dir: &Path, file: &str, hold_s: f64, max_features: Option<i64>) -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("scenes/office_hover.toml")).unwrap();
-    let mut t: toml::Table = text.parse().unwrap();
-    t.insert("duration".into(), (hold_s + 8.0).into());
-    for step in t["mission"].as_array_mut().unwrap() {
-        let s = step.as_table_mut().unwrap();
-        if s["action"].as_str() == Some("hold") {
-            s.insert("duration".into(), hold_s.into());
-        }
-    }
+    let mut t = shortened("office_hover.toml", hold_s);
     if let Some(n) = max_features {
         let mut vo = toml::Table::new();
         vo.insert("max_features".into(), n.into());
         t.insert("vo".into(), vo.into());
     }
-    let p = dir.join(file);
-    std::fs::write(&p, toml::to_string(&t).unwrap()).unwrap();
-    p
+    write_scene(dir, file, &t)
 }
 
 fn vobench(args: &[&str]) -> Output {
@@ -33,14 +25,6 @@ fn vobench(args: &[&str]) -> Output {
         .args(args)
         .output()
         .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 #[test]

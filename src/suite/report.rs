@@ -30,6 +30,15 @@ impl Verdict {
     pub fn ok(&self) -> bool {
         self.failed_scenes.is_empty() && self.regressions == 0
     }
+
+    /// `OK` or `FAILED`, as the table and the report head say it (an interrupted suite fails).
+    fn word(&self, results: &SuiteResults) -> &'static str {
+        if self.ok() && !results.interrupted {
+            "OK"
+        } else {
+            "FAILED"
+        }
+    }
 }
 
 fn is_known_failure(findings: &[Finding], scene: &str) -> bool {
@@ -151,11 +160,7 @@ pub fn table(results: &SuiteResults, findings: &[Finding]) -> String {
     let _ = writeln!(
         out,
         "\nsuite {}: {} scenes; {} meet their pass criteria, {} do not ({} known in the baseline); {} regressions{}",
-        if v.ok() && !results.interrupted {
-            "OK"
-        } else {
-            "FAILED"
-        },
+        v.word(results),
         results.scenes.len(),
         results.scenes.iter().filter(|r| r.passed).count(),
         results.scenes.iter().filter(|r| !r.passed).count(),
@@ -194,11 +199,7 @@ pub fn markdown(results: &SuiteResults, findings: &[Finding], report_path: &Path
     let v = Verdict::of(results, findings);
     let mut md = format!(
         "# vobench suite — {}\n\n{} scenes flown with nav `{}` ({} build){}: {} passed, {} failed, {} regressions against the baseline.\n\n",
-        if v.ok() && !results.interrupted {
-            "OK"
-        } else {
-            "FAILED"
-        },
+        v.word(results),
         results.scenes.len(),
         results.nav,
         results.build,

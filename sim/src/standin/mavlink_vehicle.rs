@@ -141,7 +141,22 @@ impl MavlinkVehicle {
         if let Some(s) = self.stream.as_mut() {
             let mut buf = [0u8; 8192];
             loop {
-                match s.read(&mut buf) {
+                let short = until.is_some_and(|u| self.received < u);
+                let left = deadline.saturating_duration_since(Instant::now());
+                // Drain without blocking; but bytes the simulation says it sent and that are
+                // still in loopback's queue are waited for (woken the moment they land).
+                let blocking = short && !left.is_zero();
+                let got = if blocking {
+                    let r = s
+                        .set_nonblocking(false)
+                        .and_then(|()| s.set_read_timeout(Some(left)))
+                        .and_then(|()| s.read(&mut buf));
+                    let _ = s.set_nonblocking(true);
+                    r
+                } else {
+                    s.read(&mut buf)
+                };
+                match got {
                     Ok(0) => {
                         closed = true;
                         break;
@@ -151,48 +166,11 @@ impl MavlinkVehicle {
                         self.received += n as u64;
                         quick_ack(s);
                     }
-                    Err(e) if e.kind() == ErrorKind::WouldBlock => {
-                        let short = until.is_some_and(|u| self.received < u);
-                        let left = deadline.saturating_duration_since(Instant::now());
-                        if !short {
-                            break;
-                        }
-                        if left.is_zero() {
+                    Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                        if short {
                             self.late_steps += 1;
-                            break;
                         }
-                        // Bytes still in loopback's queue: block on them (woken the moment
-                        // they land, unlike a sleep), then go back to non-blocking reads.
-                        let got = s
-                            .set_nonblocking(false)
-                            .and_then(|()| s.set_read_timeout(Some(left)))
-                            .and_then(|()| s.read(&mut buf));
-                        let _ = s.set_nonblocking(true);
-                        match got {
-                            Ok(0) => {
-                                closed = true;
-                                break;
-                            }
-                            Ok(n) => {
-                                self.rx.extend_from_slice(&buf[..n]);
-                                self.received += n as u64;
-                                quick_ack(s);
-                            }
-                            Err(e)
-                                if matches!(
-                                    e.kind(),
-                                    ErrorKind::WouldBlock | ErrorKind::TimedOut
-                                ) =>
-                            {
-                                self.late_steps += 1;
-                                break;
-                            }
-                            Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                            Err(_) => {
-                                closed = true;
-                                break;
-                            }
-                        }
+                        break;
                     }
                     Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                     Err(_) => {
