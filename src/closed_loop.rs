@@ -211,8 +211,13 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     let mut next_truth_us = 0u64;
     let mut next_progress = 1.0;
     let mut last_nav_offer_us: Option<u64> = None;
+    let mut offer = NavOffer {
+        last_us: None,
+        period_us: link_period_us,
+        latency_us,
+    };
     // (deliver at, estimate, its world pose, the truth at capture)
-    let mut pending: VecDeque<(u64, NavEstimate, Isometry3<f64>, Isometry3<f64>)> = VecDeque::new();
+    let mut pending: PendingNav = VecDeque::new();
     let mut origin_sent = false;
     let mut last_t;
 
@@ -293,6 +298,10 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                 }
                 NavSource::Vo => {
                     let cam = camera.as_mut().expect("camera in the loop with --nav vo");
+                    // A frame still in the renderer is finished first (never later than due).
+                    if let Some(done) = cam.finish(rec)? {
+                        offer.take(done, rec, &mut pending);
+                    }
                     let world_from_body =
                         Isometry3::from_parts(Translation3::from(s.position), s.attitude);
                     let range = scene
@@ -300,28 +309,17 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                         .use_rangefinder
                         .then_some(step.readings.range)
                         .flatten();
-                    let est = cam.frame(scene, t_us, &world_from_body, range, rec)?;
-                    rec.vo_frames += 1;
-                    rec.vo_resets = est.reset_counter;
-                    let claims = est.quality > 0;
-                    rec.vo_tracked_frames += u64::from(claims);
-                    rec.vo_samples.push(VoSample {
-                        t,
-                        position: est.pose.translation.vector,
-                        truth: pose.translation.vector,
-                        covariance: position_block(&est.pose_covariance),
-                        quality: est.quality,
-                        tracking: claims,
-                    });
-                    // A VO that cannot see stops claiming a pose; the flight controller's
-                    // failsafe then takes over, as it would on a real drone.
-                    let due = last_nav_offer_us.is_none_or(|l| t_us >= l + link_period_us);
-                    if claims && due {
-                        last_nav_offer_us = Some(t_us);
-                        pending.push_back((t_us + latency_us, vo_nav(&est), est.pose, pose));
-                    }
+                    cam.begin(scene, t_us, &world_from_body, range, pose)?;
                 }
             }
+        }
+        // The VO runs on a frame when its estimate is due (capture + latency), so the renderer
+        // works on it meanwhile, beside the physics; delivery times are the same either way.
+        if let Some(cam) = camera.as_mut()
+            && cam.due(t_us, latency_us)
+            && let Some(done) = cam.finish(rec)?
+        {
+            offer.take(done, rec, &mut pending);
         }
         while pending.front().is_some_and(|(due, ..)| *due <= t_us) {
             let (_, est, world_pose, truth) = pending.pop_front().unwrap();
@@ -386,6 +384,13 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
         }
     }
     rec.sim_time = last_t;
+    // The last frame's estimate comes too late to deliver, but it is the VO's answer to a
+    // frame it saw: record it.
+    if let Some(cam) = camera.as_mut()
+        && let Some(done) = cam.finish(rec)?
+    {
+        offer.take(done, rec, &mut pending);
+    }
     let report = fc.join().map_err(|e| anyhow!("{e}"))?;
     // The stand-in has stopped and closes the link: take in every message it sent, so the
     // recording does not depend on how far the reader had got.
@@ -452,6 +457,7 @@ struct CameraInLoop {
     adapter: String,
     /// The body's recent world poses, for motion blur over the exposure.
     recent: PoseHistory,
+    in_flight: Option<InFlight>,
 }
 
 /// The body's world poses at the last physics steps, by sim time.
@@ -530,6 +536,7 @@ impl CameraInLoop {
             frame_index: 0,
             adapter,
             recent: PoseHistory::default(),
+            in_flight: None,
         })
     }
 
@@ -537,19 +544,22 @@ impl CameraInLoop {
         self.recent.push(t_us, world_from_body);
     }
 
-    fn frame(
+    /// Capture a frame at `t_us`: its image is rendered (submitted to the renderer, not waited
+    /// for) or, under a camera fault, made at once; the VO runs on it in [`finish`].
+    fn begin(
         &mut self,
         scene: &Scenario,
         t_us: u64,
         world_from_body: &Isometry3<f64>,
         range: Option<f64>,
-        rec: &mut Recording,
-    ) -> Result<vo::VoEstimate> {
+        truth: Isometry3<f64>,
+    ) -> Result<()> {
         let t = t_us as f64 * 1e-6;
         let cond = sim::render::Conditions::at(scene, &self.world, t);
         let pose = self.model.world_from_camera(world_from_body);
         let started = Instant::now();
         let (w, h) = (self.model.width as usize, self.model.height as usize);
+        let mut rendering = false;
         if cond.freeze && !self.last.is_empty() {
             // The camera repeats its last frame.
         } else if cond.blackout {
@@ -576,29 +586,121 @@ impl CameraInLoop {
             req.poses = &poses;
             req.exposure_scale = cond.exposure_scale;
             req.plain_surfaces = &cond.plain_surfaces;
+            self.renderer
+                .submit(&req)
+                .map_err(|e| anyhow!("render: {e}"))?;
+            rendering = true;
+        }
+        self.frame_index += 1;
+        self.in_flight = Some(InFlight {
+            t_us,
+            range,
+            imu: std::mem::take(&mut self.imu),
+            truth,
+            rendering,
+            render_ms: started.elapsed().as_secs_f64() * 1e3,
+        });
+        Ok(())
+    }
+
+    /// Whether the frame in flight must be finished now: its estimate is due.
+    fn due(&self, t_us: u64, latency_us: u64) -> bool {
+        self.in_flight
+            .as_ref()
+            .is_some_and(|f| t_us >= f.t_us + latency_us)
+    }
+
+    /// Collect the frame in flight (if any) and run the VO on it.
+    fn finish(&mut self, rec: &mut Recording) -> Result<Option<Estimated>> {
+        let Some(f) = self.in_flight.take() else {
+            return Ok(None);
+        };
+        let (w, h) = (self.model.width as usize, self.model.height as usize);
+        let mut render_ms = f.render_ms;
+        if f.rendering {
+            let started = Instant::now();
             let frame = self
                 .renderer
-                .render(&req)
+                .collect()
                 .map_err(|e| anyhow!("render: {e}"))?;
             self.last.clear();
             self.last.extend_from_slice(frame.gray);
+            render_ms += started.elapsed().as_secs_f64() * 1e3;
         }
-        self.frame_index += 1;
-        rec.render_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        rec.render_ms.push(render_ms);
         let started = Instant::now();
         let image = vo::ImageView::new(&self.last, w, h, w).map_err(|e| anyhow!("{e}"))?;
         let est = self
             .vo
             .process(&vo::FrameInput {
-                t_us,
+                t_us: f.t_us,
                 image,
-                range_m: range.map(|r| r as f32),
-                imu: &self.imu,
+                range_m: f.range.map(|r| r as f32),
+                imu: &f.imu,
             })
             .map_err(|e| anyhow!("VO: {e}"))?;
         rec.vo_ms.push(started.elapsed().as_secs_f64() * 1e3);
-        self.imu.clear();
-        Ok(est)
+        Ok(Some(Estimated {
+            t_us: f.t_us,
+            est,
+            truth: f.truth,
+        }))
+    }
+}
+
+/// A captured frame the renderer is working on.
+struct InFlight {
+    t_us: u64,
+    range: Option<f64>,
+    /// The IMU samples since the previous frame, up to this one's capture.
+    imu: Vec<vo::ImuSample>,
+    /// The true body pose at capture.
+    truth: Isometry3<f64>,
+    /// Submitted to the renderer (else the image is already in `last`).
+    rendering: bool,
+    /// Wall ms spent submitting.
+    render_ms: f64,
+}
+
+/// The VO's estimate for the frame captured at `t_us`.
+struct Estimated {
+    t_us: u64,
+    est: vo::VoEstimate,
+    truth: Isometry3<f64>,
+}
+
+/// Turns VO estimates into nav messages: recorded, rate-limited to the link's rate, and
+/// queued for delivery at capture + latency.
+struct NavOffer {
+    last_us: Option<u64>,
+    period_us: u64,
+    latency_us: u64,
+}
+
+type PendingNav = VecDeque<(u64, NavEstimate, Isometry3<f64>, Isometry3<f64>)>;
+
+impl NavOffer {
+    fn take(&mut self, e: Estimated, rec: &mut Recording, pending: &mut PendingNav) {
+        let Estimated { t_us, est, truth } = e;
+        rec.vo_frames += 1;
+        rec.vo_resets = est.reset_counter;
+        let claims = est.quality > 0;
+        rec.vo_tracked_frames += u64::from(claims);
+        rec.vo_samples.push(VoSample {
+            t: t_us as f64 * 1e-6,
+            position: est.pose.translation.vector,
+            truth: truth.translation.vector,
+            covariance: position_block(&est.pose_covariance),
+            quality: est.quality,
+            tracking: claims,
+        });
+        // A VO that cannot see stops claiming a pose; the flight controller's failsafe then
+        // takes over, as it would on a real drone.
+        let due = self.last_us.is_none_or(|l| t_us >= l + self.period_us);
+        if claims && due {
+            self.last_us = Some(t_us);
+            pending.push_back((t_us + self.latency_us, vo_nav(&est), est.pose, truth));
+        }
     }
 }
 
