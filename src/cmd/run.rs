@@ -75,8 +75,13 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         args.duration.unwrap_or(scene.duration),
     );
     eprintln!(
-        "flying `{}` for {:.0} s of sim time with the stand-in flight controller, nav {:?} …",
-        scene.name, opts.duration, args.nav
+        "flying `{}` for {:.0} s of sim time with the stand-in flight controller, nav {} …",
+        scene.name,
+        opts.duration,
+        match args.nav {
+            Nav::Vo => "vo (the VO under test)",
+            Nav::Truth => "truth (a perfect VO)",
+        }
     );
     let bars = indicatif::MultiProgress::new();
     let (bar, progress) = crate::progress::flight_bar(&bars, &scene.name, opts.duration);
