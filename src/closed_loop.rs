@@ -746,7 +746,7 @@ fn truth_nav(t_us: u64, pose: &Isometry3<f64>, velocity_enu: &Vector3<f64>) -> N
 
 /// A body pose (ENU/FLU) and velocity (ENU) as an estimate in MAVLink's frames (NED/FRD),
 /// with unknown covariance.
-fn nav_in_mavlink_frames(
+pub fn nav_in_mavlink_frames(
     t_us: u64,
     pose: &Isometry3<f64>,
     velocity_enu: &Vector3<f64>,

@@ -7,12 +7,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use bridge::{BlockingBridge, BridgeConfig, CopterMode, NavEstimate, NavFormat};
-use sim::frames;
+use bridge::{BlockingBridge, BridgeConfig, CopterMode, NavFormat};
+use nalgebra::{Isometry3, Translation3};
 use sim::physics::{PhysicsOptions, Quad};
 use sim::sensors::Sensors;
 use sim::sitl_json::SitlJsonBackend;
 use sim::standin::{self, StandinConfig};
+use vobench::closed_loop::nav_in_mavlink_frames;
 
 fn office_hover() -> scenes::Scenario {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office_hover.toml");
@@ -85,15 +86,8 @@ fn fly(scene: &scenes::Scenario, nav_format: NavFormat) -> Vec<(u64, f64)> {
         now.store(t, Ordering::SeqCst);
         if t >= next_nav {
             next_nav = t + 33_333;
-            let p = frames::enu_to_ned(st.position - home);
-            let v = frames::enu_to_ned(st.velocity);
-            let q = frames::quat_wxyz(&frames::att_enu_flu_to_ned_frd(st.attitude));
-            let est = NavEstimate::new(
-                t,
-                [p.x as f32, p.y as f32, p.z as f32],
-                [v.x as f32, v.y as f32, v.z as f32],
-                q.map(|c| c as f32),
-            );
+            let pose = Isometry3::from_parts(Translation3::from(st.position - home), st.attitude);
+            let est = nav_in_mavlink_frames(t, &pose, &st.velocity);
             b.send_nav(&est, t).unwrap();
         }
         b.advance(t).unwrap();

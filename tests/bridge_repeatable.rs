@@ -6,12 +6,13 @@ use std::time::Duration;
 
 #[allow(deprecated)]
 use bridge::mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, SET_GPS_GLOBAL_ORIGIN_DATA};
-use bridge::{BlockingBridge, BridgeConfig, NavEstimate, Telemetry};
-use sim::frames;
+use bridge::{BlockingBridge, BridgeConfig, Telemetry};
+use nalgebra::{Isometry3, Translation3};
 use sim::physics::{PhysicsOptions, Quad};
 use sim::sensors::Sensors;
 use sim::sitl_json::SitlJsonBackend;
 use sim::standin::{self, StandinConfig};
+use vobench::closed_loop::nav_in_mavlink_frames;
 
 struct Run {
     nav: bridge::NavStats,
@@ -120,15 +121,8 @@ fn run_with(
         let nav_on = nav_until_s.is_none_or(|s| t < (s * 1e6) as u64);
         if nav_on && t >= next_nav {
             next_nav = t + 33_333;
-            let p = frames::enu_to_ned(st.position - home);
-            let v = frames::enu_to_ned(st.velocity);
-            let q = frames::quat_wxyz(&frames::att_enu_flu_to_ned_frd(st.attitude));
-            let est = NavEstimate::new(
-                t,
-                [p.x as f32, p.y as f32, p.z as f32],
-                [v.x as f32, v.y as f32, v.z as f32],
-                q.map(|c| c as f32),
-            );
+            let pose = Isometry3::from_parts(Translation3::from(st.position - home), st.attitude);
+            let est = nav_in_mavlink_frames(t, &pose, &st.velocity);
             b.send_nav(&est, t).unwrap();
         }
         b.advance(t).unwrap();
