@@ -210,7 +210,6 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     let mut next_frame_us = 0u64;
     let mut next_truth_us = 0u64;
     let mut next_progress = 1.0;
-    let mut last_nav_offer_us: Option<u64> = None;
     let mut offer = NavOffer {
         last_us: None,
         period_us: link_period_us,
@@ -289,9 +288,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             next_frame_us += frame_period_us;
             match opts.nav {
                 NavSource::Truth => {
-                    let due = last_nav_offer_us.is_none_or(|l| t_us >= l + link_period_us);
-                    if due {
-                        last_nav_offer_us = Some(t_us);
+                    if offer.due(t_us) {
                         let est = truth_nav(t_us, &pose, &s.velocity);
                         pending.push_back((t_us + latency_us, est, pose, pose));
                     }
@@ -669,8 +666,8 @@ struct Estimated {
     truth: Isometry3<f64>,
 }
 
-/// Turns VO estimates into nav messages: recorded, rate-limited to the link's rate, and
-/// queued for delivery at capture + latency.
+/// Turns estimates (VO or truth) into nav messages: rate-limited to the link's rate and queued
+/// for delivery at capture + latency; VO estimates are recorded too.
 struct NavOffer {
     last_us: Option<u64>,
     period_us: u64,
@@ -680,6 +677,16 @@ struct NavOffer {
 type PendingNav = VecDeque<(u64, NavEstimate, Isometry3<f64>, Isometry3<f64>)>;
 
 impl NavOffer {
+    /// Whether an estimate captured at `t_us` may go out (the link's rate); if so, it counts
+    /// as sent.
+    fn due(&mut self, t_us: u64) -> bool {
+        let due = self.last_us.is_none_or(|l| t_us >= l + self.period_us);
+        if due {
+            self.last_us = Some(t_us);
+        }
+        due
+    }
+
     fn take(&mut self, e: Estimated, rec: &mut Recording, pending: &mut PendingNav) {
         let Estimated { t_us, est, truth } = e;
         rec.vo_frames += 1;
@@ -696,9 +703,7 @@ impl NavOffer {
         });
         // A VO that cannot see stops claiming a pose; the flight controller's failsafe then
         // takes over, as it would on a real drone.
-        let due = self.last_us.is_none_or(|l| t_us >= l + self.period_us);
-        if claims && due {
-            self.last_us = Some(t_us);
+        if claims && self.due(t_us) {
             pending.push_back((t_us + self.latency_us, vo_nav(&est), est.pose, truth));
         }
     }
