@@ -38,6 +38,19 @@ pub enum NavSource {
     Truth,
 }
 
+/// Which flight controller flies.
+#[derive(Debug, Clone, Default)]
+pub enum Autopilot {
+    /// The bench's stand-in (`sim::standin`): deterministic, always there.
+    #[default]
+    Standin,
+    /// ArduPilot SITL: this `arducopter` binary, run in `workdir`.
+    ArduPilot {
+        binary: std::path::PathBuf,
+        workdir: std::path::PathBuf,
+    },
+}
+
 /// Called about every sim second with the sim time, for a progress bar.
 pub type ProgressFn = Arc<dyn Fn(f64) + Send + Sync>;
 
@@ -45,6 +58,7 @@ pub type ProgressFn = Arc<dyn Fn(f64) + Send + Sync>;
 #[derive(Clone)]
 pub struct LoopOptions {
     pub nav: NavSource,
+    pub autopilot: Autopilot,
     pub seed: u64,
     pub duration: f64,
     pub progress: Option<ProgressFn>,
@@ -57,6 +71,7 @@ impl LoopOptions {
     pub fn new(nav: NavSource, seed: u64, duration: f64) -> LoopOptions {
         LoopOptions {
             nav,
+            autopilot: Autopilot::Standin,
             seed,
             duration,
             progress: None,
@@ -124,6 +139,8 @@ pub fn external_nav_params() -> Vec<(String, f32)> {
         ("EK3_SRC1_POSXY", 6.0),
         ("EK3_SRC1_VELXY", 6.0),
         ("EK3_SRC1_POSZ", 6.0),
+        // No vertical velocity source: "GPS" (ArduPilot's default) refuses to arm without one.
+        ("EK3_SRC1_VELZ", 0.0),
         ("EK3_SRC1_YAW", 6.0),
         ("GPS1_TYPE", 0.0),
     ]
@@ -132,14 +149,17 @@ pub fn external_nav_params() -> Vec<(String, f32)> {
     .collect()
 }
 
-/// Fly `scene` with the stand-in flight controller. On failure the error comes (boxed) with what was
-/// recorded up to then.
-pub fn fly_standin(
+/// Fly `scene` with the flight controller `opts.autopilot` names. On failure the error comes
+/// (boxed) with what was recorded up to then.
+pub fn fly(
     scene: &Scenario,
     opts: &LoopOptions,
 ) -> Result<Recording, Box<(anyhow::Error, Recording)>> {
     let mut rec = Recording {
-        flight_controller: standin::IDENTITY.to_string(),
+        flight_controller: match opts.autopilot {
+            Autopilot::Standin => standin::IDENTITY.to_string(),
+            Autopilot::ArduPilot { .. } => "ArduPilot SITL".to_string(),
+        },
         ..Default::default()
     };
     let started = Instant::now();
@@ -149,6 +169,65 @@ pub fn fly_standin(
         Ok(()) => Ok(rec),
         Err(e) => Err(Box::new((e, rec))),
     }
+}
+
+/// The flight controller flying a run. Both speak the same two interfaces (JSON physics as
+/// the UDP client, MAVLink as a TCP server); they differ in how they start and stop and in
+/// who keeps the record of what happened.
+enum Fc {
+    Standin(standin::StandinHandle),
+    ArduPilot(sim::ardupilot::ArduPilotHandle),
+}
+
+impl Fc {
+    fn start(scene: &Scenario, opts: &LoopOptions, physics_addr: SocketAddr) -> Result<Fc> {
+        Ok(match &opts.autopilot {
+            Autopilot::Standin => Fc::Standin(
+                standin::spawn(StandinConfig {
+                    mavlink_addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+                    physics_addr,
+                    seed: opts.seed,
+                    defaults: external_nav_params(),
+                    client_timeout: Duration::from_secs(10),
+                    physics_timeout: FC_TIMEOUT,
+                    max_sim_time_s: Some(opts.duration + 1.0),
+                })
+                .map_err(|e| anyhow!("{e}"))?,
+            ),
+            Autopilot::ArduPilot { binary, workdir } => {
+                let mut params = external_nav_params();
+                params.extend(ardupilot_vehicle_params(scene));
+                Fc::ArduPilot(
+                    sim::ardupilot::spawn(&sim::ardupilot::ArduPilotConfig {
+                        binary: binary.clone(),
+                        workdir: workdir.clone(),
+                        physics_port: physics_addr.port(),
+                        params,
+                        home: (ORIGIN.0, ORIGIN.1, ORIGIN.2, 90.0),
+                        start_timeout: Duration::from_secs(20),
+                    })
+                    .map_err(|e| anyhow!("{e}"))?,
+                )
+            }
+        })
+    }
+
+    fn mavlink_addr(&self) -> SocketAddr {
+        match self {
+            Fc::Standin(h) => h.mavlink_addr,
+            Fc::ArduPilot(h) => h.mavlink_addr,
+        }
+    }
+}
+
+/// ArduPilot's motor parameters for the scene's airframe, so its mixer linearises the same
+/// thrust curve the physics flies (the stand-in reads them from the scene itself).
+fn ardupilot_vehicle_params(scene: &Scenario) -> Vec<(String, f32)> {
+    let mut p = vec![("SIM_RATE_HZ".to_string(), 1200.0)];
+    if let Some(v) = scene.vehicle.resolve() {
+        p.push(("MOT_THST_EXPO".into(), v.thrust_expo));
+    }
+    p
 }
 
 fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Result<()> {
@@ -170,18 +249,20 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
         .context("binding the JSON SITL backend")?;
     let physics_addr = backend.local_addr()?;
 
-    let fc = standin::spawn(StandinConfig {
-        mavlink_addr: SocketAddr::from(([127, 0, 0, 1], 0)),
-        physics_addr,
-        seed: opts.seed,
-        defaults: external_nav_params(),
-        client_timeout: Duration::from_secs(10),
-        physics_timeout: FC_TIMEOUT,
-        max_sim_time_s: Some(opts.duration + 1.0),
-    })
-    .map_err(|e| anyhow!("{e}"))?;
+    // The renderer first: its set-up takes seconds on a loaded machine, and the flight
+    // controller gives up on physics that does not answer for FC_TIMEOUT once it runs.
+    let mut camera = match opts.nav {
+        NavSource::Vo => Some(CameraInLoop::new(scene, opts.seed)?),
+        NavSource::Truth => None,
+    };
+    if let Some(c) = &camera {
+        rec.adapter = Some(c.adapter.clone());
+    }
+    let mut fc = Some(Fc::start(scene, opts, physics_addr)?);
+    let is_standin = matches!(fc, Some(Fc::Standin(_)));
+    let mavlink_addr = fc.as_ref().map(Fc::mavlink_addr).expect("started");
     let link = BlockingBridge::connect(
-        &format!("tcpout:{}", fc.mavlink_addr),
+        &format!("tcpout:{mavlink_addr}"),
         BridgeConfig {
             nav_format: match scene.link.message {
                 scenes::NavMessage::VisionPosition => NavFormat::VisionPosition,
@@ -191,18 +272,15 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             ..BridgeConfig::default()
         },
     )
-    .map_err(|e| anyhow!("connecting to the stand-in: {e}"))?;
+    .map_err(|e| anyhow!("connecting to the flight controller at {mavlink_addr}: {e}"))?;
     let mut telemetry = link.subscribe();
 
     let home_xyz = home.position;
     let mut mission = Mission::new(&scene.mission);
-    let mut camera = match opts.nav {
-        NavSource::Vo => Some(CameraInLoop::new(scene, opts.seed)?),
-        NavSource::Truth => None,
-    };
-    if let Some(c) = &camera {
-        rec.adapter = Some(c.adapter.clone());
+    if !is_standin {
+        mission = mission.wait_for_armed();
     }
+    let mut fc_armed = false;
     let duration_us = (opts.duration * 1e6) as u64;
     let frame_period_us = (1e6 / scene.camera.rate as f64).round() as u64;
     let link_period_us = (1e6 / scene.link.rate as f64).round() as u64;
@@ -252,7 +330,15 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             });
         }
 
-        if !origin_sent {
+        // ArduPilot takes the origin only once its EKF runs: resend it until armed.
+        if !origin_sent || (!is_standin && !fc_armed && t_us % 1_000_000 < 1_000) {
+            if !origin_sent && !is_standin {
+                // Its version string (STATUSTEXT) names the flight controller in the report.
+                link_send(
+                    &link,
+                    &command_long(MavCmd::MAV_CMD_DO_SEND_BANNER, [0.0; 7]),
+                )?;
+            }
             link_send(&link, &origin_msg())?;
             origin_sent = true;
         }
@@ -328,6 +414,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
 
         // The mission.
         let (_, _, yaw) = s.attitude.euler_angles();
+        mission.set_armed(fc_armed);
         for cmd in mission.update(t, pose.translation.vector, yaw) {
             if !matches!(cmd, FcCommand::Target { .. }) {
                 rec.events.push((t, format!("{cmd:?}")));
@@ -348,6 +435,9 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                     "MAVLink link to the flight controller lost: {reason}"
                 ));
             }
+            if let Telemetry::Heartbeat { armed, .. } = &ev {
+                fc_armed = *armed;
+            }
             record_telemetry(rec, ev, t);
         }
 
@@ -356,16 +446,20 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
         // before this step is answered, so it ends after exactly this step, every time.
         let cancelled = opts.cancelled();
         let last = cancelled
-            || t_us >= duration_us
+            || t_us >= duration_us + (mission.clock_offset() * 1e6) as u64
             || (mission.is_done() && mission.landed_at().is_some_and(|l| t > l + 1.0))
             || rec.collision.as_ref().is_some_and(|(c, _)| t > c + 1.0);
-        if last {
-            fc.stop();
-        }
         // Everything for this step is written; the stand-in reads it all before stepping.
-        backend
-            .answer_with_link_bytes(link.bytes_sent())
-            .map_err(|e| anyhow!("physics backend: {e}"))?;
+        match fc.as_ref() {
+            Some(Fc::Standin(h)) => {
+                if last {
+                    h.stop();
+                }
+                backend.answer_with_link_bytes(link.bytes_sent())
+            }
+            _ => backend.answer(),
+        }
+        .map_err(|e| anyhow!("physics backend: {e}"))?;
         if t >= next_progress {
             if let Some(p) = &opts.progress {
                 p(t);
@@ -388,12 +482,64 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     {
         offer.take(done, rec, &mut pending);
     }
-    let report = fc.join().map_err(|e| anyhow!("{e}"))?;
-    // The stand-in has stopped and closes the link: take in every message it sent, so the
-    // recording does not depend on how far the reader had got.
+    match fc.take().expect("started") {
+        Fc::Standin(h) => {
+            let report = h.join().map_err(|e| anyhow!("{e}"))?;
+            drain_telemetry(rec, &mut telemetry, last_t);
+            link.close();
+            rec.events
+                .push((last_t, format!("flight controller: {}", report.identity)));
+            // The flight controller's own record, not telemetry, decides what the verdict
+            // uses: what the bench read when depends on loopback timing.
+            rec.armed_ever = report.armed_at_s.is_some();
+            rec.failsafes = report.failsafes;
+            rec.failsafe_at = report.failsafe_at_s;
+            rec.fc_statustext = report.statustext;
+        }
+        Fc::ArduPilot(h) => {
+            // SITL keeps no report: its telemetry is the record (read as it came). Killing
+            // it closes the link, which ends the drain.
+            let tail = h.finish();
+            drain_telemetry(rec, &mut telemetry, last_t);
+            link.close();
+            rec.fc_statustext = rec
+                .events
+                .iter()
+                .filter_map(|(_, e)| e.strip_prefix("FC: ").map(str::to_string))
+                .collect();
+            if let Some(v) = rec
+                .fc_statustext
+                .iter()
+                .find(|t| t.starts_with("ArduCopter V"))
+            {
+                rec.flight_controller = format!("ArduPilot SITL: {v}");
+            }
+            let failsafes: Vec<f64> = rec
+                .events
+                .iter()
+                .filter(|(_, e)| e.starts_with("FC: ") && e.to_lowercase().contains("failsafe"))
+                .map(|(t, _)| *t)
+                .collect();
+            rec.failsafes = failsafes.len() as u32;
+            rec.failsafe_at = failsafes.first().copied();
+            rec.events.push((
+                last_t,
+                format!(
+                    "flight controller: {}; its last output:\n{tail}",
+                    rec.flight_controller
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// After the flight controller stopped and closed the link, take in every message it sent,
+/// so the recording does not depend on how far the reader had got.
+fn drain_telemetry(rec: &mut Recording, telemetry: &mut bridge::TelemetryRx, last_t: f64) {
     let deadline = Instant::now() + Duration::from_secs(2);
     'drain: while Instant::now() < deadline {
-        for ev in BlockingBridge::try_events(&mut telemetry) {
+        for ev in BlockingBridge::try_events(telemetry) {
             if matches!(ev, Telemetry::Disconnected { .. }) {
                 break 'drain;
             }
@@ -401,16 +547,6 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    link.close();
-    rec.events
-        .push((last_t, format!("flight controller: {}", report.identity)));
-    // The flight controller's own record, not telemetry, decides what the verdict uses: what
-    // the bench read when depends on loopback timing.
-    rec.armed_ever = report.armed_at_s.is_some();
-    rec.failsafes = report.failsafes;
-    rec.failsafe_at = report.failsafe_at_s;
-    rec.fc_statustext = report.statustext;
-    Ok(())
 }
 
 /// Take in one telemetry message received at bench time `t`.

@@ -31,6 +31,9 @@ pub enum FcCommand {
 /// When the mission arms: time for the flight controller's estimator to take the external
 /// navigation that flows from t = 0.
 pub const ARM_AT_S: f64 = 1.5;
+/// Waiting for a flight controller that is not ready yet (ArduPilot's EKF takes seconds to
+/// align), arming is retried this often.
+const ARM_RETRY_S: f64 = 1.0;
 /// Set-points are resent at this rate while moving (and once a second while holding).
 const TARGET_PERIOD_S: f64 = 0.1;
 /// A goto ends when the true position is this close to its end.
@@ -62,6 +65,18 @@ pub struct Mission {
     last_target_sent: f64,
     holding: bool,
     landed_at: Option<f64>,
+    /// `Some` when the mission waits for the flight controller to report itself armed
+    /// before it flies (see [`Mission::wait_for_armed`]).
+    gate: Option<ArmGate>,
+    /// Mission time = sim time − `offset`: the time the flight controller took to arm beyond
+    /// [`ARM_AT_S`], so step times keep their meaning.
+    offset: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct ArmGate {
+    armed: bool,
+    next_try: f64,
 }
 
 impl Mission {
@@ -74,7 +89,34 @@ impl Mission {
             last_target_sent: f64::NEG_INFINITY,
             holding: false,
             landed_at: None,
+            gate: None,
+            offset: 0.0,
         }
+    }
+
+    /// Arm when the flight controller can, not at a fixed time: from [`ARM_AT_S`] the
+    /// mission asks again every second until [`set_armed`](Self::set_armed) says it is armed,
+    /// then flies with its clock started at that moment. For ArduPilot, whose readiness
+    /// depends on its own start-up; the stand-in is ready at a fixed sim time, and a run
+    /// with it stays independent of when telemetry arrives.
+    pub fn wait_for_armed(mut self) -> Mission {
+        self.gate = Some(ArmGate {
+            armed: false,
+            next_try: ARM_AT_S,
+        });
+        self
+    }
+
+    /// The flight controller's armed state, as its last HEARTBEAT said.
+    pub fn set_armed(&mut self, armed: bool) {
+        if let Some(g) = self.gate.as_mut() {
+            g.armed = armed;
+        }
+    }
+
+    /// How much later than planned the mission started, s (0 unless it waited to arm).
+    pub fn clock_offset(&self) -> f64 {
+        self.offset
     }
 
     /// The hold set-point while a hold step (or the hover after a take-off) is in force.
@@ -96,13 +138,28 @@ impl Mission {
 
     /// Sim time the drone touched down after a land step, if it did.
     pub fn landed_at(&self) -> Option<f64> {
-        self.landed_at
+        self.landed_at.map(|l| l + self.offset)
     }
 
     /// Advance to sim time `t` with the true position and heading; returns the commands to
     /// send now.
     pub fn update(&mut self, t: f64, position: Vector3<f64>, yaw: f64) -> Vec<FcCommand> {
         let mut out = Vec::new();
+        if self.phase == Phase::Preflight
+            && let Some(g) = self.gate.as_mut()
+        {
+            if !g.armed {
+                if t >= g.next_try {
+                    g.next_try = t + ARM_RETRY_S;
+                    out.push(FcCommand::Guided);
+                    out.push(FcCommand::Arm);
+                }
+                return out;
+            }
+            self.offset = (t - ARM_AT_S).max(0.0);
+            self.gate = None;
+        }
+        let t = t - self.offset;
         loop {
             match self.phase.clone() {
                 Phase::Preflight => {
@@ -304,6 +361,62 @@ action = "land"
         assert!(rest.iter().any(|(_, c)| *c == FcCommand::Land));
         assert!(m.is_done());
         assert_eq!(m.hold_setpoint(), None);
+    }
+
+    #[test]
+    fn a_gated_mission_retries_arming_and_keeps_its_step_times_after_arming_late() {
+        let plan = steps(
+            r#"
+[[mission]]
+action = "takeoff"
+altitude = 1.0
+[[mission]]
+action = "hold"
+duration = 2.0
+[[mission]]
+action = "land"
+at = 8.0
+"#,
+        );
+        let mut m = Mission::new(&plan).wait_for_armed();
+        let before = fly(&mut m, 10.0);
+        let arms: Vec<f64> = before
+            .iter()
+            .filter(|(_, c)| *c == FcCommand::Arm)
+            .map(|(t, _)| *t)
+            .collect();
+        assert!(arms.len() >= 8, "arming is retried each second: {arms:?}");
+        assert!(
+            arms.windows(2)
+                .all(|w| (w[1] - w[0] - ARM_RETRY_S).abs() < 0.02)
+        );
+        assert!(
+            !before
+                .iter()
+                .any(|(_, c)| matches!(c, FcCommand::Takeoff { .. }))
+        );
+        // Armed at t = 20.5 s: the mission runs 19 s late, its `at = 8` land at 27 s.
+        m.set_armed(true);
+        let mut pos = Vector3::zeros();
+        let mut land_at = None;
+        let mut t = 20.5;
+        while t < 40.0 {
+            for c in m.update(t, pos, 0.0) {
+                match c {
+                    FcCommand::Takeoff { altitude } => pos.z = altitude as f64,
+                    FcCommand::Land => {
+                        pos.z = 0.0;
+                        land_at.get_or_insert(t);
+                    }
+                    _ => {}
+                }
+            }
+            t += 0.01;
+        }
+        assert!((m.clock_offset() - 19.0).abs() < 1e-9);
+        let land_at = land_at.expect("the land step ran");
+        assert!((land_at - 27.0).abs() < 0.02, "land at {land_at}");
+        assert!(m.landed_at().is_some_and(|l| l >= land_at));
     }
 
     #[test]

@@ -26,19 +26,23 @@ pub struct Outcome {
     pub interrupted: bool,
 }
 
-/// Fly `scene` with the stand-in and write every output into `out`. A run that fails part-way
+/// Fly `scene` and write every output into `out`. A run that fails part-way
 /// is an outcome with `passed: false`, not an error: its files are still written. Only failing
 /// to write the files is an error.
 pub fn fly_and_report(scene: &scenes::Scenario, opts: &LoopOptions, out: &Path) -> Result<Outcome> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let (rec, error) = match closed_loop::fly_standin(scene, opts) {
+    let (rec, error) = match closed_loop::fly(scene, opts) {
         Ok(r) => (r, None),
         Err(b) => {
             let (e, r) = *b;
             (r, Some(e))
         }
     };
-    write_outputs(scene, "standin", opts, &rec, error.as_ref(), out)
+    let autopilot = match opts.autopilot {
+        closed_loop::Autopilot::Standin => "standin",
+        closed_loop::Autopilot::ArduPilot { .. } => "ardupilot",
+    };
+    write_outputs(scene, autopilot, opts, &rec, error.as_ref(), out)
 }
 
 fn trajectory(poses: &[(f64, Isometry3<f64>)]) -> Trajectory {

@@ -15,6 +15,9 @@ use crate::link::{Bridge, BridgeConfig, NavOutcome, NavStats};
 use crate::nav::NavEstimate;
 use crate::telemetry::Telemetry;
 
+/// A subscription to the telemetry events (see [`BlockingBridge::subscribe`]).
+pub type TelemetryRx = broadcast::Receiver<Telemetry>;
+
 #[derive(Clone)]
 pub struct BlockingBridge {
     rt: Arc<tokio::runtime::Runtime>,

@@ -14,7 +14,7 @@ pub mod link;
 pub mod nav;
 pub mod telemetry;
 
-pub use blocking::BlockingBridge;
+pub use blocking::{BlockingBridge, TelemetryRx};
 pub use control::CopterMode;
 pub use error::BridgeError;
 pub use faults::{Fate, FaultKind, FaultWindow, LinkFaults};

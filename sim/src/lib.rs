@@ -6,6 +6,7 @@
 //! [`world::World`] that both the wgpu renderer and MuJoCo consume, so the drone hits the very
 //! wall it sees.
 
+pub mod ardupilot;
 pub mod camera;
 pub mod flight_path;
 pub mod frames;

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 
-use crate::closed_loop::{LoopOptions, NavSource};
+use crate::closed_loop::{self, LoopOptions, NavSource};
 use crate::outcome;
 
 #[derive(clap::Args)]
@@ -54,11 +54,6 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let scene = scenes::load_file(&args.scene)
         .map_err(|e| anyhow::anyhow!("{e}"))
         .with_context(|| format!("loading {}", args.scene.display()))?;
-    if args.autopilot == Autopilot::Ardupilot {
-        anyhow::bail!(
-            "--autopilot ardupilot is not joined into the loop yet; the stand-in flies (--autopilot standin)"
-        );
-    }
     if args.rerun.is_some() {
         anyhow::bail!("--rerun recording is not built yet");
     }
@@ -66,6 +61,17 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| Path::new("out").join(&scene.name));
+    let autopilot = match args.autopilot {
+        Autopilot::Standin => closed_loop::Autopilot::Standin,
+        Autopilot::Ardupilot => closed_loop::Autopilot::ArduPilot {
+            binary: args.sitl.clone().ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--autopilot ardupilot needs the path of ArduPilot's `arducopter` SITL binary: --sitl PATH or ARDUPILOT_SITL=PATH"
+                )
+            })?,
+            workdir: out.join("sitl"),
+        },
+    };
     let mut opts = LoopOptions::new(
         match args.nav {
             Nav::Vo => NavSource::Vo,
@@ -74,10 +80,15 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         args.seed.unwrap_or(scene.seed),
         args.duration.unwrap_or(scene.duration),
     );
+    opts.autopilot = autopilot;
     eprintln!(
-        "flying `{}` for {:.0} s of sim time with the stand-in flight controller, nav {} …",
+        "flying `{}` for {:.0} s of sim time with {}, nav {} …",
         scene.name,
         opts.duration,
+        match args.autopilot {
+            Autopilot::Standin => "the stand-in flight controller",
+            Autopilot::Ardupilot => "ArduPilot SITL",
+        },
         match args.nav {
             Nav::Vo => "vo (the VO under test)",
             Nav::Truth => "truth (a perfect VO)",
