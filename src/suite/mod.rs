@@ -191,12 +191,20 @@ pub struct SuiteOptions {
 /// Fly `files` with up to `jobs` at once. Results come in the order of `files`. A scene that
 /// does not load is a failed result naming the file, line and key; the others still fly.
 pub fn fly_all(files: &[PathBuf], opts: &SuiteOptions) -> Result<Vec<SceneResult>> {
-    // Load everything first: names must be unique, since they name the output folders and the
-    // baseline entries.
     let loaded: Vec<(PathBuf, Result<scenes::Scenario, String>)> = files
         .iter()
         .map(|f| (f.clone(), scenes::load_file(f).map_err(|e| e.to_string())))
         .collect();
+    fly_loaded(&loaded, opts)
+}
+
+/// Fly scenes already loaded (each with the file it names in results, or its load error), up
+/// to `jobs` at once; results come in their order. `vobench sweep` flies its grid through this.
+pub fn fly_loaded(
+    loaded: &[(PathBuf, Result<scenes::Scenario, String>)],
+    opts: &SuiteOptions,
+) -> Result<Vec<SceneResult>> {
+    // Names must be unique, since they name the output folders and the baseline entries.
     let mut names: Vec<(&str, &Path)> = loaded
         .iter()
         .filter_map(|(f, s)| s.as_ref().ok().map(|s| (s.name.as_str(), f.as_path())))
