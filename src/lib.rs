@@ -11,4 +11,5 @@ pub mod outcome;
 pub mod plot;
 pub mod progress;
 pub mod suite;
+pub mod sweep;
 pub mod traj;

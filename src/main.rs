@@ -3,7 +3,7 @@
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use vobench::cmd;
 
 #[derive(Parser)]
@@ -36,6 +36,10 @@ enum Command {
     Bench(cmd::bench::BenchArgs),
     /// Check scene files: prints `ok` per file or every error with file, line and key.
     Check(cmd::check::CheckArgs),
+    /// Write a commented scene to start a failure case from (a template or a shipped scene).
+    New(cmd::new::NewArgs),
+    /// Fly one scene over a grid of 1–2 parameters; table, CSV and a heat map of a metric.
+    Sweep(cmd::sweep::SweepArgs),
 }
 
 /// Mesa's software Vulkan prints "XDG_RUNTIME_DIR is invalid or not set" on machines without a
@@ -62,7 +66,11 @@ fn ensure_runtime_dir() {
 
 fn main() -> ExitCode {
     ensure_runtime_dir();
-    let cli = Cli::parse();
+    // `new --help` lists the shipped scenes, which are known only at run time.
+    let matches = Cli::command()
+        .mut_subcommand("new", |c| c.after_help(cmd::new::templates_help()))
+        .get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     let result = match &cli.command {
         Command::Run(a) => cmd::run::run(a),
         Command::Suite(a) => cmd::suite::run(a),
@@ -70,6 +78,8 @@ fn main() -> ExitCode {
         Command::Vo(a) => cmd::vo::run(a).map(|()| ExitCode::SUCCESS),
         Command::Check(a) => cmd::check::run(a),
         Command::Bench(a) => cmd::bench::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Sweep(a) => cmd::sweep::run(a),
+        Command::New(a) => cmd::new::run(a).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

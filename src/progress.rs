@@ -31,6 +31,20 @@ pub fn flight_bar(bars: &MultiProgress, name: &str, duration: f64) -> (ProgressB
     (bar, callback)
 }
 
+/// A bar over a whole batch of `runs` flights (a sweep's grid), above the flights' own bars.
+pub fn batch_bar(bars: &MultiProgress, label: &str, runs: usize) -> ProgressBar {
+    let bar = bars.add(ProgressBar::new(runs as u64));
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix:>16} [{bar:30}] {pos}/{len} runs  {elapsed} elapsed, ~{eta} left",
+        )
+        .expect("a valid template")
+        .progress_chars("#> "),
+    );
+    bar.set_prefix(label.to_string());
+    bar
+}
+
 /// A flag that Ctrl-C (or SIGTERM) sets, so runs stop at their next step and still write what
 /// they measured. A second Ctrl-C exits at once.
 pub fn interrupt_flag() -> Arc<AtomicBool> {
