@@ -191,8 +191,11 @@ pub fn plan(
             let dir = out.join(&name);
             std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
             let file = dir.join("scene.toml");
+            let mut d = d.clone();
+            let seed_value = i64::try_from(seed).context("the seed does not fit a TOML integer")?;
+            d.insert("seed".into(), toml::Value::Integer(seed_value));
             let text = format!(
-                "# {} with {} (written by vobench sweep)\n{}",
+                "# {} with {}, seed {seed} (written by vobench sweep)\n{}",
                 base.name,
                 what.join(", "),
                 toml::to_string(&d).context("writing the swept scene")?
@@ -207,8 +210,8 @@ pub fn plan(
                 anyhow::anyhow!("the scene with {} does not load:\n{e}", what.join(", "))
             })?;
             scene.source = Some(scene_file.to_owned());
+            // Runs are told apart by name: it names their output folders.
             scene.name = name;
-            scene.seed = seed;
             runs.push(Run {
                 cell: cell.clone(),
                 seed,
@@ -467,6 +470,34 @@ mod tests {
                 .unwrap_err()
                 .contains("no values")
         );
+    }
+
+    #[test]
+    fn the_plan_has_a_run_per_cell_and_seed_each_with_the_scene_it_flies() {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml");
+        let params = [
+            Param::parse("light_scale=1,0.5").unwrap(),
+            Param::parse("camera.noise.read=1.5,4,8").unwrap(),
+        ];
+        let (base, runs) = plan(&scene, &params, 2, dir.path()).unwrap();
+        assert_eq!(runs.len(), 2 * 3 * 2);
+        let r = &runs[3 * 2 + 2 + 1]; // light 0.5, noise 4, second seed
+        assert_eq!((r.cell.clone(), r.seed), (vec![1, 1], base.seed + 1));
+        assert_eq!(
+            r.scene.name,
+            format!("office_hover-0p5-4-s{}", base.seed + 1)
+        );
+        assert_eq!(r.scene.camera.noise.read, 4.0);
+        let halved = base.world.ambient.intensity * 0.5;
+        assert!((r.scene.world.ambient.intensity - halved).abs() < 1e-6);
+        // The file written is the scene flown, seed included.
+        let again = scenes::load_file(&r.file).unwrap();
+        assert_eq!(again.seed, r.seed);
+        assert_eq!(again.camera.noise.read, 4.0);
+
+        let twice = [params[0].clone(), params[0].clone()];
+        assert!(plan(&scene, &twice, 1, dir.path()).is_err());
     }
 
     #[test]
