@@ -45,6 +45,14 @@ pub fn draw(sweep: &SweepResults, out: &Path) -> Result<()> {
     } else {
         format!(", seed {}", sweep.seeds[0])
     };
+    let (w, h) = root.dim_in_pixel();
+    root.draw(&Text::new(
+        "red frame, FAIL: failed the scene's pass criteria;  grey, —: no value (e.g. never held)",
+        (12, h as i32 - 22),
+        ("sans-serif", 14).into_font().color(&BLACK.mix(0.7)),
+    ))
+    .map_err(|e| err(&e))?;
+    let root = root.shrink((0, 0), (w, h - 26));
     let root = root
         .titled(
             &format!("{}: {}{seeds}", sweep.scene, sweep.metric),
