@@ -23,8 +23,8 @@ use crate::sweep::{self, Axis, Param, SweepResults};
     light), materials.carpet.contrast, camera.noise.read, vo.frontend, ... The key light_scale \
     multiplies the ambient and every light's intensity. Values are TOML (0.5, 2, true, \
     [320, 240], orb); A..B:N is N values from A to B.\n\n\
-    Example: vobench sweep scenes/office_hover.toml --param light_scale=2,1.5,1,0.9,0.85 \
-    --param materials.carpet.contrast=0.2,0.6,1.0"
+    Example: vobench sweep scenes/office_hover.toml --param light_scale=1.5,1.25,1,0.9,0.85,0.8 \
+    --param camera.noise.read=1.5,4,8"
 )]
 pub struct SweepArgs {
     /// The scene file to sweep.
