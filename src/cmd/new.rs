@@ -177,7 +177,7 @@ pub fn run(args: &NewArgs) -> Result<()> {
     let text = render(&args.name, &args.from, &dest)?;
     scenes::load_str(&text, &dest).map_err(|e| {
         anyhow::anyhow!(
-            "template `{}` does not load (a bug in vobench):\n{e}",
+            "the scene from template `{}` would not load at its new place:\n{e}",
             args.from
         )
     })?;

@@ -501,6 +501,48 @@ mod tests {
     }
 
     #[test]
+    fn seeds_average_into_cells_and_a_run_that_never_held_has_no_drift() {
+        let scene = scenes::load_file(
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml"),
+        )
+        .unwrap();
+        let run = |cell: usize, seed: u64| Run {
+            cell: vec![cell],
+            seed,
+            file: PathBuf::from("scene.toml"),
+            scene: scene.clone(),
+        };
+        let result = |drift: f64, held: f64, passed: bool| SceneResult {
+            scene: "x".into(),
+            file: PathBuf::from("scene.toml"),
+            out_dir: None,
+            passed,
+            failures: if passed {
+                vec![]
+            } else {
+                vec!["never armed".into()]
+            },
+            metrics: serde_json::json!({"hold": {"drift_rms_m": drift, "duration_s": held}}),
+        };
+        let runs = [run(0, 1), run(0, 2), run(1, 1), run(1, 2)];
+        let results = [
+            result(0.02, 60.0, true),
+            result(0.04, 60.0, true),
+            result(0.3, 60.0, false),
+            result(0.0, 0.0, false),
+        ];
+        let pairs: Vec<_> = runs.iter().zip(&results).collect();
+        let c = cells(&pairs, "hold.drift_rms_m");
+        assert_eq!(c.len(), 2);
+        assert!((c[0].mean.unwrap() - 0.03).abs() < 1e-12);
+        assert_eq!((c[0].runs, c[0].failed), (2, 0));
+        // The run that never held counts as failed but not as perfect hold.
+        assert_eq!(c[1].mean, Some(0.3));
+        assert_eq!((c[1].runs, c[1].failed), (2, 2));
+        assert_eq!(c[1].failures[1], "seed 2: never armed");
+    }
+
+    #[test]
     fn slugs_are_valid_scene_names() {
         assert_eq!(slug("0.25"), "0p25");
         assert_eq!(slug("[320, 240]"), "_320__240_");
