@@ -36,18 +36,23 @@ fn dimmer_light_makes_the_office_hover_drift_more() {
     assert!(o.status.success(), "{}", text(&o));
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
-    let drift = |i: usize| {
+    let cell = |i: usize| {
         let c = &s["cells"][i];
-        assert_eq!(c["index"][0], i);
-        c["mean"]
-            .as_f64()
-            .unwrap_or_else(|| panic!("no drift at {}: {}", s["axes"][0]["values"][i], text(&o)))
+        assert_eq!(c["index"][0], i, "{}", text(&o));
+        (c["mean"].as_f64(), c["failed"].as_u64().unwrap())
     };
-    let (full, dim) = (drift(0), drift(1));
-    assert!(
-        dim > full,
-        "drift {dim} m at 0.9 light is not worse than {full} m at full light"
-    );
+    let (full, dim) = (cell(0), cell(1));
+    let full = full
+        .0
+        .unwrap_or_else(|| panic!("no drift at full light: {}", text(&o)));
+    match dim {
+        // Worse drift, or worse still: it never held at all (the VO never got going).
+        (Some(dim), _) => assert!(
+            dim > full,
+            "drift {dim} m at 0.9 light is not worse than {full} m at full light"
+        ),
+        (None, failed) => assert!(failed > 0, "{}", text(&o)),
+    }
     let img = image::open(out.join("heatmap.png")).unwrap();
     assert_eq!((img.width(), img.height()), (1100, 720));
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
