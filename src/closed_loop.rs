@@ -124,6 +124,11 @@ pub struct Recording {
     pub adapter: Option<String>,
 }
 
+/// The stand-in steps at ArduCopter's main-loop rate (SCHED_LOOP_RATE = 400 Hz) rather than
+/// SITL's 1200 Hz physics rate: a third of the lockstep round trips, each integrated in 1200 Hz
+/// MuJoCo sub-steps (`sim::physics::MAX_MUJOCO_STEP_S`), so the air and the airframe are
+/// integrated as finely as before. ArduPilot SITL keeps its own rate.
+const STANDIN_RATE_HZ: f32 = 400.0;
 /// The truth is recorded at this rate (and at every frame), Hz.
 const TRUTH_RATE_HZ: f64 = 50.0;
 /// How long the bench waits for the flight controller's next servo packet (wall clock).
@@ -187,7 +192,11 @@ impl Fc {
                     mavlink_addr: SocketAddr::from(([127, 0, 0, 1], 0)),
                     physics_addr,
                     seed: opts.seed,
-                    defaults: external_nav_params(),
+                    defaults: {
+                        let mut d = external_nav_params();
+                        d.push(("SIM_RATE_HZ".into(), STANDIN_RATE_HZ));
+                        d
+                    },
                     client_timeout: Duration::from_secs(10),
                     physics_timeout: FC_TIMEOUT,
                     max_sim_time_s: Some(opts.duration + 1.0),

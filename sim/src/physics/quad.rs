@@ -17,11 +17,16 @@ use super::protocol::{Hello, Reply, Request};
 use super::wind::Wind;
 use crate::world::World;
 
+/// The longest MuJoCo integration step, s: SITL's own physics rate (SIM_RATE_HZ = 1200).
+pub const MAX_MUJOCO_STEP_S: f64 = 1.0 / 1200.0;
+
 /// How to run the physics.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PhysicsOptions {
     pub child: ChildOptions,
-    /// MuJoCo steps per bench step (1: one MuJoCo step per servo frame).
+    /// MuJoCo steps per bench step at least (1: one MuJoCo step per servo frame). A step
+    /// longer than [`MAX_MUJOCO_STEP_S`] is split further, so a flight controller that
+    /// steps at 400 Hz still gets 1200 Hz integration.
     pub substeps: u32,
     /// Where the drone starts; `None`: resting on the floor at [`default_home`].
     pub start: Option<Pose>,
@@ -227,7 +232,10 @@ impl Quad {
         let t0 = self.state.t_us;
         let wind = self.wind.velocity_at(t0 as f64 * 1e-6);
         let force = (wind * self.drag_linear).into();
-        let rep = self.client.step(self.substeps, dt, &thrust, &force)?;
+        let n = self
+            .substeps
+            .max((dt / MAX_MUJOCO_STEP_S - 1e-9).ceil() as u32);
+        let rep = self.client.step(n, dt, &thrust, &force)?;
         self.absorb(t0 + dt_us, &rep, thrust, wind)
     }
 

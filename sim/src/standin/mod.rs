@@ -1,6 +1,6 @@
 //! The stand-in flight controller: for machines without ArduPilot SITL (CI), a vehicle that
 //! speaks SITL's two interfaces the same way — it is the JSON-SITL physics backend's UDP
-//! client (servo packets at 1200 Hz of sim time, JSON state back) and a MAVLink vehicle on
+//! client (servo packets at SIM_RATE_HZ of sim time, JSON state back) and a MAVLink vehicle on
 //! loopback TCP (5760 + 10·instance) that takes the messages and parameters the bench sends
 //! ArduPilot. Inside: [`ekf`] (IMU prediction, delayed external-nav fusion), [`control`]
 //! (position → velocity → acceleration → lean → attitude → rate), [`mixer`] (X quad, ArduPilot
