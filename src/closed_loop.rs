@@ -101,6 +101,9 @@ pub struct Recording {
     pub failsafe_at: Option<f64>,
     /// Every STATUSTEXT the flight controller sent, in order (its own record).
     pub fc_statustext: Vec<String>,
+    /// Every external-nav pose message the flight controller got: (sim time it read it, its
+    /// time stamp), µs (its own record).
+    pub fc_nav_received: Vec<(u64, u64)>,
     pub vo_resets: u32,
     pub vo_frames: u64,
     pub vo_tracked_frames: u64,
@@ -187,7 +190,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                 scenes::NavMessage::VisionPosition => NavFormat::VisionPosition,
                 scenes::NavMessage::Odometry => NavFormat::Odometry,
             },
-            faults: link_faults(scene, opts.seed),
+            faults: crate::faults::link_faults(scene, opts.seed),
             ..BridgeConfig::default()
         },
     )
@@ -204,7 +207,6 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
         rec.adapter = Some(c.adapter.clone());
     }
     let duration_us = (opts.duration * 1e6) as u64;
-    let frame_period_us = (1e6 / scene.camera.rate as f64).round() as u64;
     let link_period_us = (1e6 / scene.link.rate as f64).round() as u64;
     let latency_us = (scene.vo.latency as f64 * 1e6).round() as u64;
     let mut next_frame_us = 0u64;
@@ -219,6 +221,9 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     let mut pending: PendingNav = VecDeque::new();
     let mut origin_sent = false;
     let mut last_t;
+    // Each fault's start and end, logged at the first step at or after its time.
+    let mut fault_events: VecDeque<(f64, String)> =
+        crate::faults::events(scene, opts.duration).into();
 
     loop {
         let step = backend
@@ -250,6 +255,11 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                 gyro: [imu.gyro.x, imu.gyro.y, imu.gyro.z],
                 accel: [imu.accel.x, imu.accel.y, imu.accel.z],
             });
+        }
+
+        while fault_events.front().is_some_and(|(at, _)| *at <= t) {
+            rec.events
+                .push(fault_events.pop_front().expect("front exists"));
         }
 
         if !origin_sent {
@@ -285,7 +295,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
 
         // A camera frame: the estimate is ready `latency` later.
         if t_us >= next_frame_us {
-            next_frame_us += frame_period_us;
+            next_frame_us = sim::render::next_frame_us(scene, next_frame_us);
             match opts.nav {
                 NavSource::Truth => {
                     if offer.due(t_us) {
@@ -410,6 +420,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     rec.failsafes = report.failsafes;
     rec.failsafe_at = report.failsafe_at_s;
     rec.fc_statustext = report.statustext;
+    rec.fc_nav_received = report.nav_received;
     Ok(())
 }
 
@@ -446,7 +457,10 @@ fn record_telemetry(rec: &mut Recording, ev: Telemetry, t: f64) {
 struct CameraInLoop {
     world: sim::world::World,
     renderer: sim::render::Renderer,
+    /// The camera the renderer draws (the truth).
     model: sim::camera::CameraModel,
+    /// The scene's faults (a miscalibration changes what the VO is told).
+    faults: Vec<scenes::Fault>,
     vo: vo::Vo,
     imu: Vec<vo::ImuSample>,
     last: Vec<u8>,
@@ -503,20 +517,7 @@ impl CameraInLoop {
         )
         .map_err(|e| anyhow!("{e}"))?;
         let model = sim::camera::CameraModel::from_scene(&scene.camera);
-        let [k1, k2, p1, p2] = model.distortion;
-        let mut cfg = vo::VoConfig::new(vo::CameraIntrinsics {
-            width: model.width as usize,
-            height: model.height as usize,
-            fx: model.fx,
-            fy: model.fy,
-            cx: model.cx,
-            cy: model.cy,
-            k1,
-            k2,
-            p1,
-            p2,
-            k3: 0.0,
-        });
+        let mut cfg = vo::VoConfig::new(crate::faults::told_camera(&model, &scene.faults, 0.0));
         cfg.body_from_camera = model.body_from_camera;
         cfg.max_features = scene.vo.max_features as usize;
         // With a rangefinder, claim only metric positions (the flight controller flies on them).
@@ -527,6 +528,7 @@ impl CameraInLoop {
             world,
             renderer,
             model,
+            faults: scene.faults.clone(),
             vo,
             imu: Vec::new(),
             last: Vec::new(),
@@ -625,6 +627,12 @@ impl CameraInLoop {
             render_ms += started.elapsed().as_secs_f64() * 1e3;
         }
         rec.render_ms.push(render_ms);
+        let told = crate::faults::told_camera(&self.model, &self.faults, f.t_us as f64 * 1e-6);
+        if told != self.vo.config().camera {
+            self.vo
+                .set_camera(told)
+                .map_err(|e| anyhow!("VO calibration: {e}"))?;
+        }
         let started = Instant::now();
         let image = vo::ImageView::new(&self.last, w, h, w).map_err(|e| anyhow!("{e}"))?;
         let est = self
@@ -765,35 +773,6 @@ pub fn nav_in_mavlink_frames(
         [v.x as f32, v.y as f32, v.z as f32],
         q.map(|c| c as f32),
     )
-}
-
-fn link_faults(scene: &Scenario, seed: u64) -> bridge::LinkFaults {
-    use bridge::{FaultKind, FaultWindow};
-    let windows = scene
-        .faults
-        .iter()
-        .filter_map(|f| {
-            let kind = match f {
-                scenes::Fault::LinkLatency {
-                    latency, jitter, ..
-                } => FaultKind::Latency {
-                    latency_s: *latency as f64,
-                    jitter_s: *jitter as f64,
-                },
-                scenes::Fault::LinkLoss { probability, .. } => FaultKind::Loss {
-                    probability: *probability as f64,
-                },
-                scenes::Fault::LinkBlackout { .. } => FaultKind::Blackout,
-                _ => return None,
-            };
-            Some(FaultWindow {
-                start_us: (f.at() * 1e6) as u64,
-                end_us: f.duration().map(|d| ((f.at() + d) * 1e6) as u64),
-                kind,
-            })
-        })
-        .collect();
-    bridge::LinkFaults::new(seed, scene.link.latency as f64, windows)
 }
 
 fn link_send(link: &BlockingBridge, msg: &MavMessage) -> Result<()> {

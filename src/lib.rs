@@ -5,6 +5,7 @@
 pub mod closed_loop;
 pub mod cmd;
 pub mod dataset;
+pub mod faults;
 pub mod metrics;
 pub mod mission;
 pub mod outcome;

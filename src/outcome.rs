@@ -271,13 +271,18 @@ fn write_outputs(
         .zip(g.iter().zip(&e))
         .map(|(t, (g, e))| (*t, (g - e).norm()))
         .collect();
+    // Faults the run lived to see, cut at its end.
     let spans: Vec<plot::Span> = scene
         .faults
         .iter()
+        .filter(|f| f.at() <= rec.sim_time)
         .map(|f| plot::Span {
             label: f.kind().to_string(),
             from: f.at(),
-            to: f.duration().map_or(rec.sim_time, |d| f.at() + d),
+            to: f
+                .duration()
+                .map_or(rec.sim_time, |d| f.at() + d)
+                .min(rec.sim_time),
         })
         .collect();
     plot::run_plot(

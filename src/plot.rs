@@ -118,7 +118,7 @@ pub fn run_plot(
         .y_desc("m")
         .draw()
         .map_err(|e| err(&e))?;
-    for s in spans {
+    for (i, s) in spans.iter().enumerate() {
         chart
             .draw_series([Rectangle::new(
                 [(s.from, 0.0), (s.to, vmax)],
@@ -128,7 +128,8 @@ pub fn run_plot(
         chart
             .draw_series([Text::new(
                 s.label.clone(),
-                (s.from, vmax * 0.97),
+                // Stacked, so faults starting together stay readable.
+                (s.from, vmax * (0.97 - 0.06 * (i % 8) as f64)),
                 ("sans-serif", 13).into_font().color(&BLACK),
             )])
             .map_err(|e| err(&e))?;

@@ -375,6 +375,24 @@ impl Vo {
         &self.cfg
     }
 
+    /// Use another calibration from the next frame on, keeping the map and pose (a companion
+    /// computer that loads a new calibration file; the bench uses it to inject a wrong one).
+    /// The image size cannot change: the pyramid and grid are sized once.
+    pub fn set_camera(&mut self, camera: CameraIntrinsics) -> Result<(), VoError> {
+        camera.validate()?;
+        let (w, h) = (self.cfg.camera.width, self.cfg.camera.height);
+        if (camera.width, camera.height) != (w, h) {
+            return Err(VoError::FrameSizeChanged {
+                got_w: camera.width,
+                got_h: camera.height,
+                want_w: w,
+                want_h: h,
+            });
+        }
+        self.cfg.camera = camera;
+        Ok(())
+    }
+
     /// Processes one frame and returns the estimate at its capture time.
     pub fn process(&mut self, f: &FrameInput) -> Result<VoEstimate, VoError> {
         let (w, h) = (self.cfg.camera.width, self.cfg.camera.height);

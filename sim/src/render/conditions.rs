@@ -1,5 +1,5 @@
 //! What the scene's faults do to the camera at a sim time: light levels, exposure, plain
-//! surfaces, motion blur, blackout and freeze — one place, so the closed loop and
+//! surfaces, motion blur, blackout, freeze and frame rate — one place, so the closed loop and
 //! `vobench render` agree.
 
 use scenes::{Fault, Scenario};
@@ -24,6 +24,26 @@ pub struct Conditions {
 
 fn applies(names: &[String], light: &scenes::Light) -> bool {
     names.is_empty() || light.name().is_some_and(|n| names.iter().any(|x| x == n))
+}
+
+/// Frames per second the camera delivers at sim time `t`: its own rate, or the lowest rate of
+/// the `low_frame_rate` faults in force (a starved USB bus, a driver falling behind).
+pub fn frame_rate(scene: &Scenario, t: f64) -> f32 {
+    scene
+        .faults
+        .iter()
+        .filter(|f| f.active_at(t))
+        .filter_map(|f| match f {
+            Fault::LowFrameRate { rate, .. } => Some(*rate),
+            _ => None,
+        })
+        .fold(scene.camera.rate, f32::min)
+}
+
+/// The capture time after one at `t_us`, µs: one period of the rate in force then.
+pub fn next_frame_us(scene: &Scenario, t_us: u64) -> u64 {
+    let rate = frame_rate(scene, t_us as f64 * 1e-6) as f64;
+    t_us + (1e6 / rate).round().max(1.0) as u64
 }
 
 impl Conditions {
@@ -96,6 +116,48 @@ impl Conditions {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_low_frame_rate_fault_spaces_captures_only_inside_its_window() {
+        let text = r#"
+name = "t"
+duration = 10.0
+[materials.m]
+kind = "plain"
+color = [0.5, 0.5, 0.5]
+[world]
+[[world.rooms]]
+center = [0.0, 0.0]
+size = [4.0, 4.0]
+walls = "m"
+floor = "m"
+ceiling = "m"
+[camera]
+rate = 30.0
+[[mission]]
+action = "takeoff"
+altitude = 1.0
+[[faults]]
+kind = "low_frame_rate"
+at = 2.0
+duration = 3.0
+rate = 5.0
+"#;
+        let s = scenes::load_str(text, std::path::Path::new("t.toml")).unwrap();
+        let mut captures = vec![0u64];
+        while *captures.last().unwrap() < 10_000_000 {
+            captures.push(next_frame_us(&s, *captures.last().unwrap()));
+        }
+        let per_second = |from: f64| {
+            captures
+                .iter()
+                .filter(|&&c| c as f64 * 1e-6 >= from && (c as f64 * 1e-6) < from + 1.0)
+                .count()
+        };
+        assert_eq!(per_second(0.5), 30);
+        assert_eq!(per_second(3.0), 5);
+        assert_eq!(per_second(6.0), 30);
+    }
 
     #[test]
     fn faults_change_lights_exposure_and_surfaces_only_while_active() {

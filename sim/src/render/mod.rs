@@ -32,7 +32,7 @@ mod png;
 mod renderer;
 
 pub use bench::{BenchResult, bench_render};
-pub use conditions::Conditions;
+pub use conditions::{Conditions, frame_rate, next_frame_us};
 pub use gpu::Gpu;
 pub use materials::MaterialTexture;
 pub use png::save_gray_png;

@@ -54,6 +54,9 @@ pub struct StandinReport {
     pub armed_at_s: Option<f64>,
     /// Sim time of the first failsafe, s since boot.
     pub failsafe_at_s: Option<f64>,
+    /// Every external-nav pose message that arrived: (sim time it was read, µs; its own time
+    /// stamp, µs) — what the vehicle got, so link faults can be checked where they land.
+    pub nav_received: Vec<(u64, u64)>,
 }
 
 pub struct Vehicle {
@@ -341,6 +344,7 @@ impl Vehicle {
                 };
             }
             MavMessage::VISION_POSITION_ESTIMATE(v) => {
+                self.report.nav_received.push((self.now_us, v.usec));
                 let q =
                     UnitQuaternion::from_euler_angles(v.roll as f64, v.pitch as f64, v.yaw as f64);
                 self.ext_nav_pose(v.usec, [v.x, v.y, v.z], q, &v.covariance, v.reset_counter);
@@ -349,6 +353,7 @@ impl Vehicle {
                 self.ext_nav_velocity(v.usec, Vector3::new(v.x as f64, v.y as f64, v.z as f64));
             }
             MavMessage::ODOMETRY(o) => {
+                self.report.nav_received.push((self.now_us, o.time_usec));
                 if o.frame_id != MavFrame::MAV_FRAME_LOCAL_FRD
                     || o.child_frame_id != MavFrame::MAV_FRAME_BODY_FRD
                 {
