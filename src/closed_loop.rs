@@ -853,6 +853,75 @@ pub fn position_block(c: &nalgebra::Matrix6<f64>) -> Matrix3<f64> {
 mod tests {
     use super::*;
 
+    /// Frames through the camera in the loop at `times`, the body sliding north 1 cm per
+    /// frame so every rendered frame differs: (image, the camera the VO was told).
+    fn frames_through_the_loop(
+        faults: &str,
+        times: &[f64],
+    ) -> Vec<(Vec<u8>, vo::CameraIntrinsics, sim::camera::CameraModel)> {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml");
+        let text = std::fs::read_to_string(&path).unwrap() + faults;
+        let scene = scenes::load_str(&text, &path).unwrap_or_else(|e| panic!("{e}"));
+        let mut cam = CameraInLoop::new(&scene, 1).unwrap();
+        let mut rec = Recording::default();
+        times
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| {
+                let t_us = (t * 1e6) as u64;
+                let body = sim::camera::level_body([0.0, 0.01 * i as f64, 1.2], 0.0);
+                cam.remember_pose(t_us, body);
+                cam.begin(&scene, t_us, &body, Some(1.2), body).unwrap();
+                cam.finish(&mut rec).unwrap();
+                (cam.last.clone(), cam.vo.config().camera, cam.model)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_frozen_camera_repeats_its_frame_and_a_blacked_out_one_is_black() {
+        let f = frames_through_the_loop(
+            "[[faults]]\nkind = \"camera_freeze\"\nat = 1.0\nduration = 0.5\n\
+             [[faults]]\nkind = \"camera_blackout\"\nat = 2.0\nduration = 0.5\n",
+            &[0.9, 1.0, 1.2, 1.4, 1.6, 2.1, 2.6],
+        );
+        let img = |i: usize| &f[i].0;
+        assert_ne!(img(0), img(4), "moving frames differ");
+        // Frozen from 1.0 s: the frame before the freeze, again and again.
+        assert_eq!(img(1), img(0));
+        assert_eq!(img(2), img(0));
+        assert_eq!(img(3), img(0));
+        assert!(img(5).iter().all(|&v| v == 0), "blackout is black");
+        let lit = img(6).iter().map(|&v| v as f64).sum::<f64>() / img(6).len() as f64;
+        assert!(
+            lit > 30.0,
+            "the picture comes back after the blackout: mean {lit}"
+        );
+    }
+
+    #[test]
+    fn a_miscalibration_tells_the_vo_a_camera_other_than_the_rendered_one() {
+        let f = frames_through_the_loop(
+            "[[faults]]\nkind = \"miscalibration\"\nat = 1.0\nduration = 1.0\n\
+             focal_scale = 1.02\nignore_distortion = true\n",
+            &[0.5, 1.5, 2.5],
+        );
+        let (_, told, truth) = &f[0];
+        assert_eq!((told.fx, told.fy, told.cx), (truth.fx, truth.fy, truth.cx));
+        let (_, told, truth) = &f[1];
+        assert!(
+            (told.fx / truth.fx - 1.02).abs() < 1e-6,
+            "{told:?} vs {truth:?}"
+        );
+        assert!(
+            (told.fy / truth.fy - 1.02).abs() < 1e-6,
+            "{told:?} vs {truth:?}"
+        );
+        let (_, told, truth) = &f[2];
+        assert_eq!(told.fx, truth.fx, "told the truth again after the fault");
+    }
+
     #[test]
     fn motion_blur_poses_interpolate_between_physics_steps() {
         let mut h = PoseHistory::default();
