@@ -126,10 +126,15 @@ impl Ekf {
     pub fn predict(&mut self, t_us: u64, dt: f64, gyro: Vector3<f64>, accel: Vector3<f64>) {
         self.now_us = t_us;
         if !self.attitude_init {
-            // Level from gravity; yaw waits for its source.
-            let roll = (-accel.y).atan2(-accel.z);
-            let pitch = (accel.x).atan2((accel.y * accel.y + accel.z * accel.z).sqrt());
-            self.q = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
+            // Level from gravity when the accelerometer reads about 1 g (at rest on the skids).
+            // A first sample in free fall, or one a breeze pushes sideways, says nothing about
+            // which way is down: start level then, and let the tilt correction below take over.
+            // Yaw waits for its source.
+            if ((accel.norm() - GRAVITY) / GRAVITY).abs() < 0.2 {
+                let roll = (-accel.y).atan2(-accel.z);
+                let pitch = (accel.x).atan2((accel.y * accel.y + accel.z * accel.z).sqrt());
+                self.q = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
+            }
             self.attitude_init = true;
         }
         if dt > 0.0 {
@@ -479,6 +484,32 @@ mod tests {
         );
         assert!((e.velocity().x - 1.0).abs() < 0.02);
         assert!(e.healthy());
+    }
+
+    #[test]
+    fn a_first_sample_pushed_sideways_in_free_fall_does_not_tilt_the_start() {
+        // Power-on a hair above the floor in a breeze: the accelerometer reads only the wind's
+        // push, then 1 g once the skids touch.
+        let mut e = Ekf::new();
+        e.predict(
+            833,
+            0.000833,
+            Vector3::zeros(),
+            Vector3::new(-0.07, 0.0, 0.0),
+        );
+        for k in 2..100 {
+            e.predict(
+                k * 833,
+                0.000833,
+                Vector3::zeros(),
+                Vector3::new(-0.07, 0.0, -GRAVITY),
+            );
+        }
+        let (roll, pitch, _) = e.attitude().euler_angles();
+        assert!(
+            roll.abs() < 0.01 && pitch.abs() < 0.01,
+            "roll {roll}, pitch {pitch}"
+        );
     }
 
     #[test]
