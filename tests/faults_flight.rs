@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use vobench::closed_loop::{LoopOptions, NavSource, Recording, fly_standin};
+use vobench::closed_loop::{LoopOptions, NavSource, Recording, fly};
 
 const FAULTS: &str = r#"
 [[faults]]
@@ -39,11 +39,11 @@ duration = 3.0
 velocity = [0.0, 4.0, 0.0]
 "#;
 
-fn fly() -> Recording {
+fn fly_with_faults() -> Recording {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml");
     let text = std::fs::read_to_string(&path).unwrap() + FAULTS;
     let scene = scenes::load_str(&text, &path).unwrap_or_else(|e| panic!("{e}"));
-    fly_standin(&scene, &LoopOptions::new(NavSource::Truth, 1, 21.0))
+    fly(&scene, &LoopOptions::new(NavSource::Truth, 1, 21.0))
         .unwrap_or_else(|e| panic!("flight failed: {}", e.0))
 }
 
@@ -54,7 +54,7 @@ fn s(us: u64) -> f64 {
 
 #[test]
 fn link_rate_and_wind_faults_show_where_they_land() {
-    let rec = fly();
+    let rec = fly_with_faults();
     let got = &rec.fc_nav_received;
     assert!(got.len() > 400, "only {} nav messages arrived", got.len());
     let stamped = |from: f64, to: f64| {
