@@ -116,6 +116,9 @@ pub struct Recording {
     pub failsafe_at: Option<f64>,
     /// Every STATUSTEXT the flight controller sent, in order (its own record).
     pub fc_statustext: Vec<String>,
+    /// Every external-nav pose message the flight controller got: (sim time it read it, its
+    /// time stamp), µs (its own record).
+    pub fc_nav_received: Vec<(u64, u64)>,
     pub vo_resets: u32,
     pub vo_frames: u64,
     pub vo_tracked_frames: u64,
@@ -277,7 +280,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                 scenes::NavMessage::VisionPosition => NavFormat::VisionPosition,
                 scenes::NavMessage::Odometry => NavFormat::Odometry,
             },
-            faults: link_faults(scene, opts.seed),
+            faults: crate::faults::link_faults(scene, opts.seed),
             ..BridgeConfig::default()
         },
     )
@@ -291,7 +294,6 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     }
     let mut fc_armed = false;
     let duration_us = (opts.duration * 1e6) as u64;
-    let frame_period_us = (1e6 / scene.camera.rate as f64).round() as u64;
     let link_period_us = (1e6 / scene.link.rate as f64).round() as u64;
     let latency_us = (scene.vo.latency as f64 * 1e6).round() as u64;
     let mut next_frame_us = 0u64;
@@ -306,6 +308,9 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     let mut pending: PendingNav = VecDeque::new();
     let mut origin_sent = false;
     let mut last_t;
+    // Each fault's start and end, logged at the first step at or after its time.
+    let mut fault_events: VecDeque<(f64, String)> =
+        crate::faults::events(scene, opts.duration).into();
 
     loop {
         let step = backend
@@ -337,6 +342,11 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                 gyro: [imu.gyro.x, imu.gyro.y, imu.gyro.z],
                 accel: [imu.accel.x, imu.accel.y, imu.accel.z],
             });
+        }
+
+        while fault_events.front().is_some_and(|(at, _)| *at <= t) {
+            rec.events
+                .push(fault_events.pop_front().expect("front exists"));
         }
 
         // ArduPilot takes the origin only once its EKF runs: resend it until armed.
@@ -380,7 +390,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
 
         // A camera frame: the estimate is ready `latency` later.
         if t_us >= next_frame_us {
-            next_frame_us += frame_period_us;
+            next_frame_us = sim::render::next_frame_us(scene, next_frame_us);
             match opts.nav {
                 NavSource::Truth => {
                     if offer.due(t_us) {
@@ -504,6 +514,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             rec.failsafes = report.failsafes;
             rec.failsafe_at = report.failsafe_at_s;
             rec.fc_statustext = report.statustext;
+            rec.fc_nav_received = report.nav_received;
         }
         Fc::ArduPilot(h) => {
             // SITL keeps no report: its telemetry is the record (read as it came). Killing
@@ -591,7 +602,10 @@ fn record_telemetry(rec: &mut Recording, ev: Telemetry, t: f64) {
 struct CameraInLoop {
     world: sim::world::World,
     renderer: sim::render::Renderer,
+    /// The camera the renderer draws (the truth).
     model: sim::camera::CameraModel,
+    /// The scene's faults (a miscalibration changes what the VO is told).
+    faults: Vec<scenes::Fault>,
     vo: vo::Vo,
     imu: Vec<vo::ImuSample>,
     last: Vec<u8>,
@@ -648,20 +662,7 @@ impl CameraInLoop {
         )
         .map_err(|e| anyhow!("{e}"))?;
         let model = sim::camera::CameraModel::from_scene(&scene.camera);
-        let [k1, k2, p1, p2] = model.distortion;
-        let mut cfg = vo::VoConfig::new(vo::CameraIntrinsics {
-            width: model.width as usize,
-            height: model.height as usize,
-            fx: model.fx,
-            fy: model.fy,
-            cx: model.cx,
-            cy: model.cy,
-            k1,
-            k2,
-            p1,
-            p2,
-            k3: 0.0,
-        });
+        let mut cfg = vo::VoConfig::new(crate::faults::told_camera(&model, &scene.faults, 0.0));
         cfg.body_from_camera = model.body_from_camera;
         cfg.max_features = scene.vo.max_features as usize;
         // With a rangefinder, claim only metric positions (the flight controller flies on them).
@@ -672,6 +673,7 @@ impl CameraInLoop {
             world,
             renderer,
             model,
+            faults: scene.faults.clone(),
             vo,
             imu: Vec::new(),
             last: Vec::new(),
@@ -770,6 +772,12 @@ impl CameraInLoop {
             render_ms += started.elapsed().as_secs_f64() * 1e3;
         }
         rec.render_ms.push(render_ms);
+        let told = crate::faults::told_camera(&self.model, &self.faults, f.t_us as f64 * 1e-6);
+        if told != self.vo.config().camera {
+            self.vo
+                .set_camera(told)
+                .map_err(|e| anyhow!("VO calibration: {e}"))?;
+        }
         let started = Instant::now();
         let image = vo::ImageView::new(&self.last, w, h, w).map_err(|e| anyhow!("{e}"))?;
         let est = self
@@ -912,35 +920,6 @@ pub fn nav_in_mavlink_frames(
     )
 }
 
-fn link_faults(scene: &Scenario, seed: u64) -> bridge::LinkFaults {
-    use bridge::{FaultKind, FaultWindow};
-    let windows = scene
-        .faults
-        .iter()
-        .filter_map(|f| {
-            let kind = match f {
-                scenes::Fault::LinkLatency {
-                    latency, jitter, ..
-                } => FaultKind::Latency {
-                    latency_s: *latency as f64,
-                    jitter_s: *jitter as f64,
-                },
-                scenes::Fault::LinkLoss { probability, .. } => FaultKind::Loss {
-                    probability: *probability as f64,
-                },
-                scenes::Fault::LinkBlackout { .. } => FaultKind::Blackout,
-                _ => return None,
-            };
-            Some(FaultWindow {
-                start_us: (f.at() * 1e6) as u64,
-                end_us: f.duration().map(|d| ((f.at() + d) * 1e6) as u64),
-                kind,
-            })
-        })
-        .collect();
-    bridge::LinkFaults::new(seed, scene.link.latency as f64, windows)
-}
-
 fn link_send(link: &BlockingBridge, msg: &MavMessage) -> Result<()> {
     link.send(msg).map_err(|e| anyhow!("MAVLink send: {e}"))
 }
@@ -1018,6 +997,75 @@ pub fn position_block(c: &nalgebra::Matrix6<f64>) -> Matrix3<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Frames through the camera in the loop at `times`, the body sliding north 1 cm per
+    /// frame so every rendered frame differs: (image, the camera the VO was told).
+    fn frames_through_the_loop(
+        faults: &str,
+        times: &[f64],
+    ) -> Vec<(Vec<u8>, vo::CameraIntrinsics, sim::camera::CameraModel)> {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml");
+        let text = std::fs::read_to_string(&path).unwrap() + faults;
+        let scene = scenes::load_str(&text, &path).unwrap_or_else(|e| panic!("{e}"));
+        let mut cam = CameraInLoop::new(&scene, 1).unwrap();
+        let mut rec = Recording::default();
+        times
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| {
+                let t_us = (t * 1e6) as u64;
+                let body = sim::camera::level_body([0.0, 0.01 * i as f64, 1.2], 0.0);
+                cam.remember_pose(t_us, body);
+                cam.begin(&scene, t_us, &body, Some(1.2), body).unwrap();
+                cam.finish(&mut rec).unwrap();
+                (cam.last.clone(), cam.vo.config().camera, cam.model)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_frozen_camera_repeats_its_frame_and_a_blacked_out_one_is_black() {
+        let f = frames_through_the_loop(
+            "[[faults]]\nkind = \"camera_freeze\"\nat = 1.0\nduration = 0.5\n\
+             [[faults]]\nkind = \"camera_blackout\"\nat = 2.0\nduration = 0.5\n",
+            &[0.9, 1.0, 1.2, 1.4, 1.6, 2.1, 2.6],
+        );
+        let img = |i: usize| &f[i].0;
+        assert_ne!(img(0), img(4), "moving frames differ");
+        // Frozen from 1.0 s: the frame before the freeze, again and again.
+        assert_eq!(img(1), img(0));
+        assert_eq!(img(2), img(0));
+        assert_eq!(img(3), img(0));
+        assert!(img(5).iter().all(|&v| v == 0), "blackout is black");
+        let lit = img(6).iter().map(|&v| v as f64).sum::<f64>() / img(6).len() as f64;
+        assert!(
+            lit > 30.0,
+            "the picture comes back after the blackout: mean {lit}"
+        );
+    }
+
+    #[test]
+    fn a_miscalibration_tells_the_vo_a_camera_other_than_the_rendered_one() {
+        let f = frames_through_the_loop(
+            "[[faults]]\nkind = \"miscalibration\"\nat = 1.0\nduration = 1.0\n\
+             focal_scale = 1.02\nignore_distortion = true\n",
+            &[0.5, 1.5, 2.5],
+        );
+        let (_, told, truth) = &f[0];
+        assert_eq!((told.fx, told.fy, told.cx), (truth.fx, truth.fy, truth.cx));
+        let (_, told, truth) = &f[1];
+        assert!(
+            (told.fx / truth.fx - 1.02).abs() < 1e-6,
+            "{told:?} vs {truth:?}"
+        );
+        assert!(
+            (told.fy / truth.fy - 1.02).abs() < 1e-6,
+            "{told:?} vs {truth:?}"
+        );
+        let (_, told, truth) = &f[2];
+        assert_eq!(told.fx, truth.fx, "told the truth again after the fault");
+    }
 
     #[test]
     fn motion_blur_poses_interpolate_between_physics_steps() {
