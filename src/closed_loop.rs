@@ -831,9 +831,15 @@ type PendingNav = VecDeque<(u64, NavEstimate, Isometry3<f64>, Isometry3<f64>)>;
 
 impl NavOffer {
     /// Whether an estimate captured at `t_us` may go out (the link's rate); if so, it counts
-    /// as sent.
+    /// as sent. Captures happen on physics steps, so their spacing jitters by a step around
+    /// the camera period: a quarter period of slack keeps a link as fast as the camera from
+    /// dropping every other frame, and still halves a camera twice the link's rate. (The
+    /// bridge enforces the EKF's 20 ms minimum itself.)
     fn due(&mut self, t_us: u64) -> bool {
-        let due = self.last_us.is_none_or(|l| t_us >= l + self.period_us);
+        let slack = self.period_us / 4;
+        let due = self
+            .last_us
+            .is_none_or(|l| t_us + slack >= l + self.period_us);
         if due {
             self.last_us = Some(t_us);
         }
@@ -1022,6 +1028,26 @@ mod tests {
                 (cam.last.clone(), cam.vo.config().camera, cam.model)
             })
             .collect()
+    }
+
+    #[test]
+    fn the_link_limiter_passes_every_frame_of_a_camera_at_its_rate_and_halves_a_faster_one() {
+        // 30 Hz camera, captures on 400 Hz physics steps (each at the first step ≥ nominal).
+        let captures = |hz: f64| -> Vec<u64> {
+            (0..90)
+                .map(|k| ((k as f64 * 1e6 / hz / 2500.0).ceil() * 2500.0) as u64)
+                .collect()
+        };
+        let passed = |hz: f64| {
+            let mut o = NavOffer {
+                last_us: None,
+                period_us: 33_333,
+                latency_us: 0,
+            };
+            captures(hz).into_iter().filter(|&t| o.due(t)).count()
+        };
+        assert_eq!(passed(30.0), 90);
+        assert_eq!(passed(60.0), 45);
     }
 
     #[test]
