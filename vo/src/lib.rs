@@ -5,6 +5,7 @@
 //! run on a real drone's companion computer.
 
 pub mod align;
+pub mod bundle;
 pub mod camera;
 pub mod error;
 pub mod fast;
@@ -17,6 +18,7 @@ pub mod pyramid;
 pub mod ransac;
 pub mod scale;
 pub mod triangulate;
+pub mod window;
 
 pub use camera::CameraIntrinsics;
 pub use error::VoError;

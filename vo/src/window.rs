@@ -1,0 +1,197 @@
+//! The last few keyframes and what each saw, so the local map can be bundle-adjusted: points
+//! triangulated from two views once, and poses from PnP one frame at a time, are refined
+//! together against every view in the window.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Vector2, Vector3};
+
+use crate::bundle::{BundleParams, BundleReport, Observation, bundle_adjust};
+use crate::pnp::PoseCw;
+
+#[derive(Clone, Debug)]
+struct Keyframe {
+    pose: PoseCw,
+    /// (track id, normalised image point), in increasing id order.
+    seen: Vec<(u64, Vector2<f64>)>,
+}
+
+/// A sliding window of keyframes; the oldest two hold the gauge (and so the map's scale).
+#[derive(Clone, Debug)]
+pub struct KeyframeWindow {
+    frames: VecDeque<Keyframe>,
+    capacity: usize,
+    // Scratch, reused across adjustments.
+    poses: Vec<PoseCw>,
+    points: Vec<Vector3<f64>>,
+    obs: Vec<Observation>,
+    used: Vec<u32>,
+}
+
+impl KeyframeWindow {
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            frames: VecDeque::with_capacity(capacity + 1),
+            capacity: capacity.max(2),
+            poses: Vec::new(),
+            points: Vec::new(),
+            obs: Vec::new(),
+            used: Vec::new(),
+        }
+    }
+
+    pub fn clear(&mut self) {
+        self.frames.clear();
+    }
+
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Adds a keyframe (dropping the oldest beyond capacity); `seen` in increasing id order.
+    pub fn push(&mut self, pose: PoseCw, seen: impl Iterator<Item = (u64, Vector2<f64>)>) {
+        if self.frames.len() == self.capacity {
+            self.frames.pop_front();
+        }
+        self.frames.push_back(Keyframe {
+            pose,
+            seen: seen.collect(),
+        });
+    }
+
+    /// Adds observations (of tracks born at it, ids above those it holds) to the newest keyframe.
+    pub fn extend_newest(&mut self, seen: impl Iterator<Item = (u64, Vector2<f64>)>) {
+        if let Some(k) = self.frames.back_mut() {
+            k.seen.extend(seen);
+        }
+    }
+
+    /// Bundle-adjusts the window against `landmarks` ((track id, world point), increasing id),
+    /// using the points seen by at least two keyframes; writes the refined points back and
+    /// returns the refined newest pose. `None` when there is nothing to adjust.
+    pub fn adjust(
+        &mut self,
+        landmarks: &mut [(u64, Vector3<f64>)],
+        params: &BundleParams,
+    ) -> Option<(PoseCw, BundleReport)> {
+        if self.frames.len() < 2 || landmarks.is_empty() {
+            return None;
+        }
+        // How many keyframes see each landmark.
+        self.used.clear();
+        self.used.resize(landmarks.len(), 0);
+        for k in &self.frames {
+            for (id, _) in &k.seen {
+                if let Ok(j) = landmarks.binary_search_by_key(id, |l| l.0) {
+                    self.used[j] += 1;
+                }
+            }
+        }
+        // Point slots for the landmarks seen twice or more (`used` becomes slot + 1, or 0).
+        self.points.clear();
+        for (j, u) in self.used.iter_mut().enumerate() {
+            if *u >= 2 {
+                self.points.push(landmarks[j].1);
+                *u = self.points.len() as u32;
+            } else {
+                *u = 0;
+            }
+        }
+        if self.points.len() < 6 {
+            return None;
+        }
+        self.obs.clear();
+        self.poses.clear();
+        for (i, k) in self.frames.iter().enumerate() {
+            self.poses.push(k.pose);
+            for (id, xy) in &k.seen {
+                if let Ok(j) = landmarks.binary_search_by_key(id, |l| l.0)
+                    && self.used[j] > 0
+                {
+                    self.obs.push(Observation {
+                        pose: i,
+                        point: self.used[j] as usize - 1,
+                        xy: *xy,
+                    });
+                }
+            }
+        }
+        let report = bundle_adjust(&mut self.poses, &mut self.points, &self.obs, params);
+        for (k, p) in self.frames.iter_mut().zip(&self.poses) {
+            k.pose = *p;
+        }
+        for (j, u) in self.used.iter().enumerate() {
+            if *u > 0 {
+                landmarks[j].1 = self.points[*u as usize - 1];
+            }
+        }
+        Some((*self.poses.last()?, report))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Rotation3;
+
+    #[test]
+    fn adjusting_a_window_pulls_a_displaced_point_and_newest_pose_back() {
+        let pts: Vec<Vector3<f64>> = (0..40)
+            .map(|i| {
+                let a = i as f64;
+                Vector3::new(
+                    (a * 0.37).sin() * 2.0,
+                    (a * 0.71).cos(),
+                    4.0 + (a * 0.13).sin(),
+                )
+            })
+            .collect();
+        let poses: Vec<PoseCw> = (0..4)
+            .map(|i| {
+                let r = Rotation3::from_euler_angles(0.0, 0.02 * i as f64, 0.0).into_inner();
+                PoseCw {
+                    r,
+                    t: -r * Vector3::new(0.25 * i as f64, 0.0, 0.05 * i as f64),
+                }
+            })
+            .collect();
+        let mut w = KeyframeWindow::new(3);
+        for (i, p) in poses.iter().enumerate() {
+            let start = if i == 3 {
+                PoseCw {
+                    r: p.r,
+                    t: p.t + Vector3::new(0.03, -0.02, 0.05),
+                }
+            } else {
+                *p
+            };
+            w.push(
+                start,
+                pts.iter().enumerate().map(|(j, x)| {
+                    let c = p.apply(x);
+                    (j as u64 * 2, Vector2::new(c.x / c.z, c.y / c.z))
+                }),
+            );
+        }
+        assert_eq!(w.len(), 3, "the oldest keyframe leaves the window");
+        let mut lms: Vec<(u64, Vector3<f64>)> = pts
+            .iter()
+            .enumerate()
+            .map(|(j, x)| (j as u64 * 2, *x))
+            .collect();
+        lms[5].1 += Vector3::new(0.3, 0.0, 0.5);
+        let params = BundleParams {
+            huber: 0.01,
+            max_iterations: 30,
+            fixed: 2,
+        };
+        let (newest, rep) = w.adjust(&mut lms, &params).unwrap();
+        assert!(rep.final_cost < 1e-14, "{rep:?}");
+        assert!((newest.center() - poses[3].center()).norm() < 1e-6);
+        assert!((lms[5].1 - pts[5]).norm() < 1e-5);
+    }
+}
