@@ -47,7 +47,12 @@ fn main() {
     );
     cfg.max_features = 307;
     cfg.cell_size = 28;
+    // VO_BA=N sets the local bundle adjustment window (0 turns it off), for A/B runs.
+    if let Ok(v) = std::env::var("VO_BA") {
+        cfg.local_ba_keyframes = v.parse().expect("VO_BA must be a number of keyframes");
+    }
     let mut vo = Vo::new(cfg).unwrap();
+    let (mut est, mut truth) = (Vec::new(), Vec::new());
     for (k, (t_ns, p)) in frames.iter().enumerate() {
         let img = image::open(p).unwrap().to_luma8();
         let e = vo
@@ -63,6 +68,10 @@ fn main() {
             .find(|(t, _)| t == t_ns)
             .map(|g| g.1)
             .unwrap_or([0.0; 3]);
+        if e.quality > 0 {
+            est.push(e.pose.translation.vector);
+            truth.push(nalgebra::Vector3::from(g));
+        }
         if k % every == 0 || e.keyframe || e.quality == 0 {
             let q = e.pose.translation.vector;
             println!(
@@ -83,5 +92,25 @@ fn main() {
                 g[2]
             );
         }
+    }
+    // Scale-aligned summary: ATE and end-point error as % of the path (the loop's drift).
+    if let Some(s) = vo::align::umeyama(&est, &truth, true) {
+        let n = est.len();
+        let ate = (est
+            .iter()
+            .zip(&truth)
+            .map(|(e, g)| (s.apply(e) - g).norm_squared())
+            .sum::<f64>()
+            / n as f64)
+            .sqrt();
+        let len: f64 = truth.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        let end =
+            (s.scale * (s.rotation * (est[n - 1] - est[0])) - (truth[n - 1] - truth[0])).norm();
+        println!(
+            "summary: claimed {n}/{} ATE(Sim3) {ate:.3} m, end error {:.2} % of {len:.1} m, scale {:.3}",
+            frames.len(),
+            100.0 * end / len,
+            s.scale
+        );
     }
 }

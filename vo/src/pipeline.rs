@@ -12,6 +12,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::VoError;
+use crate::bundle::BundleParams;
 use crate::camera::CameraIntrinsics;
 use crate::fast::{Corner, FastParams, Grid, detect_in_free_cells};
 use crate::image::ImageView;
@@ -21,6 +22,7 @@ use crate::pyramid::Pyramid;
 use crate::ransac::{essential_ransac, rotation_ransac};
 use crate::scale::{HeightScale, ScaleEstimator, scale_sample};
 use crate::triangulate::{parallax, reprojection_error2, triangulate};
+use crate::window::KeyframeWindow;
 
 /// Everything the VO needs to know up front.
 #[derive(Clone, Debug)]
@@ -64,6 +66,8 @@ pub struct VoConfig {
     /// 1σ of the gyro's frame-to-frame rotation, radians: the weight of the gyro prior on the
     /// tracked pose's rotation (used when IMU samples come with the frames).
     pub gyro_prior_sigma_rad: f64,
+    /// Keyframes in the local bundle adjustment window; below 3, no bundle adjustment.
+    pub local_ba_keyframes: usize,
     pub seed: u64,
 }
 
@@ -92,6 +96,7 @@ impl VoConfig {
             require_metric_scale: false,
             max_scale_rel_sigma: 0.25,
             gyro_prior_sigma_rad: 0.002,
+            local_ba_keyframes: 5,
             seed: 0,
         }
     }
@@ -261,6 +266,8 @@ const REPLACE_FRAMES: usize = 15;
 /// Least relative doubt of a scale from the floor points under the camera.
 const FLOOR_SCALE_MIN_REL: f64 = 0.1;
 const LOST_ROT_VAR: f64 = 1.0;
+/// Levenberg–Marquardt iterations of the local bundle adjustment at each keyframe.
+const BA_ITERATIONS: usize = 5;
 
 /// The visual odometry. Feed frames in capture order with [`Vo::process`].
 pub struct Vo {
@@ -317,6 +324,7 @@ pub struct Vo {
     prev_claimed: bool,
     /// This frame's gyro-predicted world → camera rotation.
     rot_prior: Option<RotationPrior>,
+    window: KeyframeWindow,
 }
 
 impl Vo {
@@ -367,6 +375,7 @@ impl Vo {
             heights_since_init: 0,
             prev_claimed: false,
             rot_prior: None,
+            window: KeyframeWindow::new(cfg.local_ba_keyframes),
             cfg,
         })
     }
@@ -716,6 +725,15 @@ impl Vo {
         };
         let reference = self.init_ref_pose;
         let rw = reference.r.transpose();
+        self.window.clear();
+        if self.cfg.local_ba_keyframes >= 3 {
+            self.window.push(
+                reference,
+                self.tracks
+                    .iter()
+                    .filter_map(|t| t.init_x.map(|x| (t.id, x.xy()))),
+            );
+        }
         for t in &mut self.tracks {
             t.landmark = None;
             t.anchor = t.init_x.map(|x| (reference, x));
@@ -766,6 +784,7 @@ impl Vo {
 
     fn lose(&mut self) {
         self.state = TrackingState::Lost;
+        self.window.clear();
         for t in &mut self.tracks {
             t.landmark = None;
             t.anchor = None;
@@ -875,6 +894,7 @@ impl Vo {
         let min_par = self.deg(self.cfg.triangulation_parallax_deg);
         let cur = self.pose;
         let c_cur = cur.center();
+        let min_baseline = self.median_depth * min_par.tan();
         for t in &mut self.tracks {
             if t.landmark.is_some() {
                 continue;
@@ -883,12 +903,17 @@ impl Vo {
                 t.anchor = Some((cur, t.x));
                 continue;
             };
+            // Gate on the baseline the views span against the map's depth, not on each point's
+            // measured parallax: keeping only points whose noise made them look near enough
+            // would bias the map near and shrink its scale at every rotation-heavy stretch.
+            if (c_cur - a.center()).norm() < min_baseline {
+                continue;
+            }
             let Some(p) = triangulate(&a.r, &a.t, &cur.r, &cur.t, &xa, &t.x) else {
                 continue;
             };
             let ok = a.apply(&p).z > 0.0
                 && cur.apply(&p).z > 0.0
-                && parallax(&a.center(), &c_cur, &p) >= min_par
                 && reprojection_error2(&a.r, &a.t, &p, &xa).is_some_and(|e| e < th2)
                 && reprojection_error2(&cur.r, &cur.t, &p, &t.x).is_some_and(|e| e < th2);
             if ok {
@@ -903,12 +928,54 @@ impl Vo {
         if !depths.is_empty() {
             self.median_depth = median(&mut depths);
         }
+        let first_new = self.next_id;
+        if self.cfg.local_ba_keyframes >= 3 {
+            self.window
+                .push(cur, self.tracks.iter().map(|t| (t.id, t.x.xy())));
+            self.adjust_window();
+        }
         self.detect(true);
+        if self.cfg.local_ba_keyframes >= 3 {
+            self.window.extend_newest(
+                self.tracks
+                    .iter()
+                    .filter(|t| t.id >= first_new)
+                    .map(|t| (t.id, t.x.xy())),
+            );
+        }
         for t in &mut self.tracks {
             t.kf_x = Some(t.x);
         }
-        self.kf_pose = cur;
+        self.kf_pose = self.pose;
         self.lm_at_kf = self.tracks.iter().filter(|t| t.landmark.is_some()).count();
+    }
+
+    /// Local bundle adjustment over the keyframe window: refines the landmarks and this
+    /// keyframe's pose; a landmark that still misses this frame by more than the reprojection
+    /// threshold afterwards is dropped (it may be re-triangulated).
+    fn adjust_window(&mut self) {
+        let mut lms: Vec<(u64, Vector3<f64>)> = self
+            .tracks
+            .iter()
+            .filter_map(|t| t.landmark.map(|p| (t.id, p)))
+            .collect();
+        let f = self.cfg.camera.focal();
+        let params = BundleParams {
+            huber: self.cfg.reprojection_threshold_px / f,
+            max_iterations: BA_ITERATIONS,
+            fixed: 2,
+        };
+        let Some((pose, _)) = self.window.adjust(&mut lms, &params) else {
+            return;
+        };
+        self.pose = pose;
+        let th2 = (self.cfg.reprojection_threshold_px / f).powi(2);
+        let tracks = self.tracks.iter_mut().filter(|t| t.landmark.is_some());
+        for (t, &(_, p)) in tracks.zip(&lms) {
+            t.landmark = reprojection_error2(&pose.r, &pose.t, &p, &t.x)
+                .is_some_and(|e| e < th2)
+                .then_some(p);
+        }
     }
 
     fn scale_from_range(&mut self, range: f64) {
