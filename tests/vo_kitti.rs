@@ -66,12 +66,13 @@ fn vo_on_kitti_snippet_writes_outputs_and_meets_the_sim3_ate_bound() {
     let tracked = vo["tracked_fraction"].as_f64().unwrap();
     // Measured with seed 0 (400 features, as `vobench vo` configures a 1241×376 camera): 44 of
     // 51 frames tracked (the first frames wait for parallax: the car turns 2.5°/frame, so the
-    // rotation-compensated parallax needed to initialise builds slowly), Sim(3) ATE 0.30 m over
-    // the ~44 m driven while tracking. Bound: 0.39 m, under 1 % of that path and 1.3× the
-    // measured error — tight enough to catch a broken frontend or geometry (an untracked or
-    // scale-drifting run scores metres), loose enough for float differences across machines.
+    // rotation-compensated parallax needed to initialise builds slowly), Sim(3) ATE 0.079 m over
+    // the ~44 m driven while tracking, with the local bundle adjustment (0.30 m without it).
+    // Bound: 0.12 m, 1.5× the measured error — tight enough to catch a broken bundle adjustment,
+    // frontend or geometry (an untracked or scale-drifting run scores metres), loose enough for
+    // float differences across machines.
     assert!(tracked >= 0.7, "tracked fraction {tracked}");
-    assert!(ate < 0.39, "Sim(3) ATE {ate} m exceeds the 0.39 m bound");
+    assert!(ate < 0.12, "Sim(3) ATE {ate} m exceeds the 0.12 m bound");
     // Determinism: the same seed gives byte-identical trajectory and non-timing metrics.
     let out2 = tempfile::tempdir().unwrap();
     let run2 = evaluate(&VoArgs {
