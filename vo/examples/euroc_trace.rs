@@ -52,9 +52,10 @@ fn main() {
         cfg.local_ba_keyframes = v.parse().expect("VO_BA must be a number of keyframes");
     }
     let mut vo = Vo::new(cfg).unwrap();
-    let (mut est, mut truth) = (Vec::new(), Vec::new());
+    let (mut est, mut truth, mut ms) = (Vec::new(), Vec::new(), Vec::new());
     for (k, (t_ns, p)) in frames.iter().enumerate() {
         let img = image::open(p).unwrap().to_luma8();
+        let t0 = std::time::Instant::now();
         let e = vo
             .process(&FrameInput {
                 t_us: t_ns / 1000,
@@ -63,6 +64,7 @@ fn main() {
                 imu: &[],
             })
             .unwrap();
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
         let g = gt
             .iter()
             .find(|(t, _)| t == t_ns)
@@ -107,10 +109,11 @@ fn main() {
         let end =
             (s.scale * (s.rotation * (est[n - 1] - est[0])) - (truth[n - 1] - truth[0])).norm();
         println!(
-            "summary: claimed {n}/{} ATE(Sim3) {ate:.3} m, end error {:.2} % of {len:.1} m, scale {:.3}",
+            "summary: claimed {n}/{} ATE(Sim3) {ate:.3} m, end error {:.2} % of {len:.1} m, scale {:.3}, {:.2} ms/frame",
             frames.len(),
             100.0 * end / len,
-            s.scale
+            s.scale,
+            ms.iter().sum::<f64>() / ms.len() as f64
         );
     }
 }
