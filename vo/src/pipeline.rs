@@ -1,5 +1,6 @@
 //! The VO pipeline: KLT tracks → (initialisation by five-point RANSAC | tracking by P3P-RANSAC
-//! against a small local map) → keyframes with triangulation → scale → per-frame estimate.
+//! against a small local map) → keyframes with triangulation and a local bundle adjustment over
+//! the last keyframes (`window`) → scale → per-frame estimate.
 //!
 //! The map is the set of live tracks that carry a triangulated point: a landmark lives as long
 //! as KLT keeps its track, which is what a "small local map" is for a front-facing indoor
