@@ -16,6 +16,11 @@ struct Keyframe {
     seen: Vec<(u64, Vector2<f64>)>,
 }
 
+/// An adjustment may move a keyframe by at most this fraction of the median landmark depth…
+const MAX_SHIFT_OF_DEPTH: f64 = 0.1;
+/// …and turn it by at most this much; more is a different solution, not a refinement.
+const MAX_TURN_RAD: f64 = 0.05;
+
 /// A sliding window of keyframes; the oldest two hold the gauge (and so the map's scale).
 #[derive(Clone, Debug)]
 pub struct KeyframeWindow {
@@ -70,6 +75,30 @@ impl KeyframeWindow {
         }
     }
 
+    /// Whether an adjustment refined the window rather than re-solved it: no keyframe moved
+    /// by more than [`MAX_SHIFT_OF_DEPTH`] of the map's median depth or turned more than
+    /// [`MAX_TURN_RAD`]. A window of short baselines (just after take-off) leaves the scale
+    /// weakly pinned, and an adjustment that runs away there would hand the flight controller
+    /// a confident pose metres off; keeping the pre-adjustment estimate is the safe answer.
+    fn plausible(&self, report: &BundleReport) -> bool {
+        if !report.final_cost.is_finite() {
+            return false;
+        }
+        let Some(newest) = self.poses.last() else {
+            return false;
+        };
+        let c = newest.center();
+        let mut depth: Vec<f64> = self.points.iter().map(|p| (p - c).norm()).collect();
+        let mid = depth.len() / 2;
+        let (_, median, _) = depth.select_nth_unstable_by(mid, f64::total_cmp);
+        let limit = MAX_SHIFT_OF_DEPTH * *median;
+        self.frames.iter().zip(&self.poses).all(|(k, p)| {
+            let turn = ((k.pose.r.transpose() * p.r).trace() - 1.0) / 2.0;
+            (k.pose.center() - p.center()).norm() <= limit
+                && turn.clamp(-1.0, 1.0).acos() <= MAX_TURN_RAD
+        })
+    }
+
     /// Bundle-adjusts the window against `landmarks` ((track id, world point), increasing id),
     /// using the points seen by at least two keyframes; writes the refined points back and
     /// returns the refined newest pose. `None` when there is nothing to adjust.
@@ -121,6 +150,9 @@ impl KeyframeWindow {
             }
         }
         let report = bundle_adjust(&mut self.poses, &mut self.points, &self.obs, params);
+        if !self.plausible(&report) {
+            return None;
+        }
         for (k, p) in self.frames.iter_mut().zip(&self.poses) {
             k.pose = *p;
         }

@@ -59,6 +59,11 @@ pub struct StandinReport {
     pub nav_received: Vec<(u64, u64)>,
 }
 
+/// The simulated barometer's rate (as SITL's, 100 Hz).
+const BARO_PERIOD_US: u64 = 10_000;
+/// External-nav height older than this gives way to the baro (EKF3: 500 ms).
+const HEIGHT_FALLBACK_US: u64 = 500_000;
+
 pub struct Vehicle {
     cfg: StandinConfig,
     mav: MavlinkVehicle,
@@ -76,6 +81,10 @@ pub struct Vehicle {
     target: Target,
     failsafe: bool,
     last_nav_us: Option<u64>,
+    /// Baro height minus the EKF's, low-passed while another source gives the height, so the
+    /// fall-back to baro starts where that source left off (EKF3's `calcFiltBaroOffset`).
+    baro_offset: Option<f64>,
+    next_baro_us: u64,
     nav_quality_low: bool,
     last_reset_counter: Option<u8>,
     land_timer_s: f64,
@@ -138,6 +147,8 @@ impl Vehicle {
             },
             failsafe: false,
             last_nav_us: None,
+            baro_offset: None,
+            next_baro_us: 0,
             nav_quality_low: false,
             last_reset_counter: None,
             land_timer_s: 0.0,
@@ -225,16 +236,32 @@ impl Vehicle {
     }
 
     /// SITL simulates its own barometer and compass from the state; so does the stand-in, with
-    /// seeded noise, for the sources that name them (EK3_SRC1_POSZ=1, EK3_SRC1_YAW=1).
+    /// seeded noise, at 100 Hz, for the sources that name them (EK3_SRC1_POSZ=1,
+    /// EK3_SRC1_YAW=1). As EKF3 does (`selectHeightForFusion`), the height falls back to the
+    /// baro when its external-nav source has been silent for 500 ms — without it a failsafe
+    /// landing on a blind VO would integrate the accelerometer alone and could climb.
     fn simulated_sensors(&mut self, st: &PhysicsState) {
-        if !self.report.steps.is_multiple_of(12) {
+        if self.now_us < self.next_baro_us {
             return;
         }
-        if self.p("EK3_SRC1_POSZ") == 1.0 {
-            let n = Normal::new(0.0, 0.05)
+        self.next_baro_us = self.now_us + BARO_PERIOD_US;
+        let baro = st.position_ned.z
+            + Normal::new(0.0, 0.05)
                 .expect("valid σ")
                 .sample(&mut self.rng);
-            self.ekf.fuse_height_now(st.position_ned.z + n, 0.3);
+        match self.p("EK3_SRC1_POSZ") {
+            1.0 => self.ekf.fuse_height_now(baro, 0.3),
+            6.0 if self.nav_fresh(HEIGHT_FALLBACK_US) => {
+                let off = self.ekf.position().z - baro;
+                let o = self.baro_offset.get_or_insert(off);
+                *o += 0.02 * (off - *o);
+            }
+            6.0 => {
+                if let Some(o) = self.baro_offset {
+                    self.ekf.fuse_height_now(baro + o, 0.3);
+                }
+            }
+            _ => {}
         }
         if self.p("EK3_SRC1_YAW") == 1.0 {
             let n = Normal::new(0.0, 0.01)
