@@ -51,6 +51,8 @@ pub struct LoopOptions {
     /// Set from outside (Ctrl-C) to end the run at the next physics step; what was recorded
     /// up to then is kept and the run reports itself interrupted.
     pub cancel: Option<Arc<AtomicBool>>,
+    /// Record each frame and its VO estimate for the Rerun viewer (`None`: no work at all).
+    pub rerun: Option<crate::rerun_log::Recorder>,
 }
 
 impl LoopOptions {
@@ -61,6 +63,7 @@ impl LoopOptions {
             duration,
             progress: None,
             cancel: None,
+            rerun: None,
         }
     }
 
@@ -197,7 +200,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     let home_xyz = home.position;
     let mut mission = Mission::new(&scene.mission);
     let mut camera = match opts.nav {
-        NavSource::Vo => Some(CameraInLoop::new(scene, opts.seed)?),
+        NavSource::Vo => Some(CameraInLoop::new(scene, opts.seed, opts.rerun.as_ref())?),
         NavSource::Truth => None,
     };
     if let Some(c) = &camera {
@@ -455,6 +458,7 @@ struct CameraInLoop {
     /// The body's recent world poses, for motion blur over the exposure.
     recent: PoseHistory,
     in_flight: Option<InFlight>,
+    rerun: Option<crate::rerun_log::FrameLog>,
 }
 
 /// The body's world poses at the last physics steps, by sim time.
@@ -491,7 +495,11 @@ impl PoseHistory {
 const BLUR_HISTORY_US: u64 = 200_000;
 
 impl CameraInLoop {
-    fn new(scene: &Scenario, seed: u64) -> Result<CameraInLoop> {
+    fn new(
+        scene: &Scenario,
+        seed: u64,
+        rerun: Option<&crate::rerun_log::Recorder>,
+    ) -> Result<CameraInLoop> {
         let world = sim::world::World::from_scenario(scene);
         let gpu = std::sync::Arc::new(sim::render::Gpu::new().map_err(|e| anyhow!("{e}"))?);
         let adapter = gpu.adapter_info();
@@ -523,6 +531,9 @@ impl CameraInLoop {
         cfg.require_metric_scale = scene.rangefinder.is_some() && scene.vo.use_rangefinder;
         cfg.seed = seed;
         let vo = vo::Vo::new(cfg).map_err(|e| anyhow!("VO configuration: {e}"))?;
+        let rerun = rerun
+            .map(|r| crate::rerun_log::FrameLog::new(r, crate::rerun_log::TRUTH, &(&model).into()))
+            .transpose()?;
         Ok(CameraInLoop {
             world,
             renderer,
@@ -534,6 +545,7 @@ impl CameraInLoop {
             adapter,
             recent: PoseHistory::default(),
             in_flight: None,
+            rerun,
         })
     }
 
@@ -636,7 +648,11 @@ impl CameraInLoop {
                 imu: &f.imu,
             })
             .map_err(|e| anyhow!("VO: {e}"))?;
-        rec.vo_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        let vo_ms = started.elapsed().as_secs_f64() * 1e3;
+        rec.vo_ms.push(vo_ms);
+        if let Some(log) = self.rerun.as_mut() {
+            log.camera_frame(&self.last, &est, &f.truth, vo_ms, render_ms)?;
+        }
         Ok(Some(Estimated {
             t_us: f.t_us,
             est,

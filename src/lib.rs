@@ -10,5 +10,6 @@ pub mod mission;
 pub mod outcome;
 pub mod plot;
 pub mod progress;
+pub mod rerun_log;
 pub mod suite;
 pub mod traj;

@@ -29,9 +29,9 @@ enum Command {
     /// Fly many scenes in parallel; table, Markdown report, JUnit XML, baseline comparison.
     Suite(cmd::suite::SuiteArgs),
     /// Render a scene's camera frames along its mission: one PNG or a EuRoC sequence.
-    Render(cmd::render::RenderArgs),
+    Render(cmd::render::RenderCommand),
     /// Run the VO on a recorded sequence (EuRoC, TUM RGB-D, KITTI, or a video) and score it.
-    Vo(cmd::vo::VoArgs),
+    Vo(cmd::vo::VoCommand),
     /// Measure render, VO (beside the OpenCV peer), physics and closed-loop speed here.
     Bench(cmd::bench::BenchArgs),
     /// Check scene files: prints `ok` per file or every error with file, line and key.
@@ -66,7 +66,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Run(a) => cmd::run::run(a),
         Command::Suite(a) => cmd::suite::run(a),
-        Command::Render(a) => cmd::render::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Render(a) => cmd::render::run_command(a).map(|()| ExitCode::SUCCESS),
         Command::Vo(a) => cmd::vo::run(a).map(|()| ExitCode::SUCCESS),
         Command::Check(a) => cmd::check::run(a),
         Command::Bench(a) => cmd::bench::run(a).map(|()| ExitCode::SUCCESS),

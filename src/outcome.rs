@@ -38,7 +38,11 @@ pub fn fly_and_report(scene: &scenes::Scenario, opts: &LoopOptions, out: &Path) 
             (r, Some(e))
         }
     };
-    write_outputs(scene, "standin", opts, &rec, error.as_ref(), out)
+    let outcome = write_outputs(scene, "standin", opts, &rec, error.as_ref(), out)?;
+    if let Some(r) = &opts.rerun {
+        crate::rerun_log::run::log_run(r, scene, &rec, outcome.passed, &outcome.failures)?;
+    }
+    Ok(outcome)
 }
 
 fn trajectory(poses: &[(f64, Isometry3<f64>)]) -> Trajectory {

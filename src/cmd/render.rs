@@ -44,18 +44,64 @@ pub struct RenderArgs {
     pub quiet: bool,
 }
 
+/// `vobench render` on the command line: what to render, and where to record it for Rerun.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RenderCommand {
+    #[command(flatten)]
+    pub args: RenderArgs,
+    #[command(flatten)]
+    pub rerun: crate::rerun_log::RerunArgs,
+}
+
 /// One frame's capture time in µs (sim time, the run's only clock).
 fn frame_time_us(start_s: f64, rate: f32, i: u32) -> u64 {
     ((start_s + i as f64 / rate as f64) * 1e6).round() as u64
 }
 
 pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
+    render(args, None)
+}
+
+/// `vobench render`, recording each frame (image and depth) at its true pose when asked.
+pub fn run_command(cmd: &RenderCommand) -> anyhow::Result<()> {
+    let rec = crate::rerun_log::Recorder::open(
+        &cmd.rerun,
+        &format!("render {}", cmd.args.scene.display()),
+        &format!("{}/camera", crate::rerun_log::TRUTH),
+    )?;
+    render(&cmd.args, rec.as_ref())?;
+    if let Some(rec) = &rec {
+        rec.finish()?;
+        println!("recording in {}", cmd.rerun.target());
+    }
+    Ok(())
+}
+
+fn render(args: &RenderArgs, rec: Option<&crate::rerun_log::Recorder>) -> anyhow::Result<()> {
     let scene = scenes::load_file(&args.scene).map_err(|e| anyhow::anyhow!("{e}"))?;
     let world = World::from_scenario(&scene);
     let gpu = Arc::new(Gpu::new()?);
     eprintln!("render: adapter {}", gpu.adapter_info());
-    let mut renderer = Renderer::new(gpu, &world, &scene.camera, RenderOptions::default())
+    let options = RenderOptions {
+        depth: rec.is_some(),
+        ..RenderOptions::default()
+    };
+    let mut renderer = Renderer::new(gpu, &world, &scene.camera, options)
         .with_context(|| format!("building the renderer for {}", args.scene.display()))?;
+    let mut log = rec
+        .map(|r| -> anyhow::Result<_> {
+            crate::rerun_log::world::log_world(r, &world)?;
+            Ok(Recorded {
+                frames: crate::rerun_log::FrameLog::new(
+                    r,
+                    crate::rerun_log::TRUTH,
+                    &renderer.camera().into(),
+                )?,
+                rec: r.clone(),
+                depth: Vec::new(),
+            })
+        })
+        .transpose()?;
     let path = FlightPath::from_scenario(&scene);
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -64,7 +110,20 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         (Some(t), None) => {
             let t_us = (t * 1e6).round() as u64;
             let mut last = None;
-            let gray = render_at(&mut renderer, &scene, &world, &path, t_us, 0, &mut last)?;
+            let depth = log.as_mut().map(|l| &mut l.depth);
+            let gray = render_at(
+                &mut renderer,
+                &scene,
+                &world,
+                &path,
+                t_us,
+                0,
+                &mut last,
+                depth,
+            )?;
+            if let Some(l) = log.as_mut() {
+                l.frame(&path, t_us, &gray)?;
+            }
             let file = args
                 .out
                 .join(format!("{}_{}ns.png", scene.name, t_us * 1000));
@@ -73,14 +132,38 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
             println!("{}", file.display());
             Ok(())
         }
-        (None, Some(n)) => write_euroc(args, &scene, &world, &path, &mut renderer, n),
+        (None, Some(n)) => write_euroc(args, &scene, &world, &path, &mut renderer, n, log),
         (None, None) => bail!("say what to render: --frames N (a sequence) or --at SECONDS"),
         (Some(_), Some(_)) => bail!("--frames and --at exclude each other"),
     }
 }
 
+/// A render being recorded for Rerun.
+struct Recorded {
+    rec: crate::rerun_log::Recorder,
+    frames: crate::rerun_log::FrameLog,
+    /// The last rendered frame's depth ([`render_at`] fills it; a frozen camera keeps it).
+    depth: Vec<f32>,
+}
+
+impl Recorded {
+    /// The frame at `t_us`: the camera's true pose, its image, and the renderer's depth.
+    fn frame(&mut self, path: &FlightPath, t_us: u64, gray: &[u8]) -> anyhow::Result<()> {
+        let t = t_us as f64 * 1e-6;
+        self.rec
+            .pose(t, crate::rerun_log::TRUTH, &path.state(t).pose())?;
+        self.frames.image(t_us, gray)?;
+        if !self.depth.is_empty() {
+            self.frames.depth(t_us, &self.depth)?;
+        }
+        Ok(())
+    }
+}
+
 /// Render the frame captured at `t_us`, applying the scene's faults (blackout, freeze,
-/// lights, exposure, plain surfaces, motion blur).
+/// lights, exposure, plain surfaces, motion blur); its depth goes into `depth` when given
+/// (and the renderer makes depth).
+#[allow(clippy::too_many_arguments)]
 fn render_at(
     r: &mut Renderer,
     scene: &scenes::Scenario,
@@ -89,6 +172,7 @@ fn render_at(
     t_us: u64,
     frame_index: u64,
     last: &mut Option<Vec<u8>>,
+    depth: Option<&mut Vec<f32>>,
 ) -> anyhow::Result<Vec<u8>> {
     let t = t_us as f64 * 1e-6;
     let c = Conditions::at(scene, world, t);
@@ -112,7 +196,12 @@ fn render_at(
             plain_surfaces: &c.plain_surfaces,
             frame_index,
         };
-        r.render(&req)?.gray.to_vec()
+        let frame = r.render(&req)?;
+        if let (Some(out), Some(d)) = (depth, frame.depth) {
+            out.clear();
+            out.extend_from_slice(d);
+        }
+        frame.gray.to_vec()
     };
     *last = Some(gray.clone());
     Ok(gray)
@@ -125,6 +214,7 @@ fn write_euroc(
     path: &FlightPath,
     r: &mut Renderer,
     n: u32,
+    mut log: Option<Recorded>,
 ) -> anyhow::Result<()> {
     let cam_dir = args.out.join("mav0/cam0");
     let data_dir = cam_dir.join("data");
@@ -158,9 +248,13 @@ fn write_euroc(
     for i in 0..n {
         let t_us = frame_time_us(args.start, scene.camera.rate, i);
         let ns = t_us * 1000;
-        let gray = render_at(r, scene, world, path, t_us, i as u64, &mut last)?;
+        let depth = log.as_mut().map(|l| &mut l.depth);
+        let gray = render_at(r, scene, world, path, t_us, i as u64, &mut last, depth)?;
         let name = format!("{ns}.png");
         save_gray_png(&data_dir.join(&name), w, h, &gray)?;
+        if let Some(l) = log.as_mut() {
+            l.frame(path, t_us, &gray)?;
+        }
         writeln!(frames_csv, "{ns},{name}").expect("string write");
 
         let st = path.state(t_us as f64 * 1e-6);

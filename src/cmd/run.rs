@@ -33,9 +33,8 @@ pub struct RunArgs {
     /// Output folder (default: out/<scene name>/).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Record the run to a Rerun file.
-    #[arg(long)]
-    pub rerun: Option<PathBuf>,
+    #[command(flatten)]
+    pub rerun: crate::rerun_log::RerunArgs,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -58,9 +57,6 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         anyhow::bail!(
             "--autopilot ardupilot is not joined into the loop yet; the stand-in flies (--autopilot standin)"
         );
-    }
-    if args.rerun.is_some() {
-        anyhow::bail!("--rerun recording is not built yet");
     }
     let out = args
         .out
@@ -87,8 +83,13 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let (bar, progress) = crate::progress::flight_bar(&bars, &scene.name, opts.duration);
     opts.progress = Some(progress);
     opts.cancel = Some(crate::progress::interrupt_flag());
+    opts.rerun = crate::rerun_log::Recorder::for_scene(&args.rerun, &scene)?;
     let outcome = outcome::fly_and_report(&scene, &opts, &out)?;
     bar.finish_and_clear();
+    if let Some(r) = &opts.rerun {
+        r.finish()?;
+        println!("recording in {}", args.rerun.target());
+    }
     println!("{}", outcome.summary);
     for f in &outcome.failures {
         println!("  failed: {f}");

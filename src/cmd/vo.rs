@@ -36,6 +36,15 @@ pub struct VoArgs {
     pub max_frames: Option<usize>,
 }
 
+/// `vobench vo` on the command line: the run, and where to record it for Rerun.
+#[derive(clap::Args, Debug, Clone)]
+pub struct VoCommand {
+    #[command(flatten)]
+    pub args: VoArgs,
+    #[command(flatten)]
+    pub rerun: crate::rerun_log::RerunArgs,
+}
+
 /// What one offline run produced (also written to `metrics.json`).
 #[derive(Clone, Debug)]
 pub struct VoRun {
@@ -44,8 +53,18 @@ pub struct VoRun {
     pub metrics: serde_json::Value,
 }
 
-pub fn run(args: &VoArgs) -> Result<()> {
-    let r = evaluate(args)?;
+pub fn run(cmd: &VoCommand) -> Result<()> {
+    let args = &cmd.args;
+    let rec = crate::rerun_log::Recorder::open(
+        &cmd.rerun,
+        &format!("vo {}", args.sequence.display()),
+        &format!("{}/camera", crate::rerun_log::VO),
+    )?;
+    let r = evaluate_recorded(args, rec.as_ref())?;
+    if let Some(rec) = &rec {
+        rec.finish()?;
+        println!("recording in {}", cmd.rerun.target());
+    }
     let m = &r.metrics["vo"];
     println!(
         "vo: {} frames, tracked {:.0} %, resets {}, ATE {} m (Sim(3) {} m), drift {} %, {:.2} ms/frame -> {}",
@@ -71,6 +90,11 @@ fn fmt(v: &serde_json::Value) -> String {
 
 /// Runs the VO on the sequence and writes the outputs; returns them.
 pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
+    evaluate_recorded(args, None)
+}
+
+/// [`evaluate`], recording each frame, the VO's answer and the trajectories to `rec`.
+pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>) -> Result<VoRun> {
     enum Source {
         Dir(dataset::Sequence),
         Video(dataset::video::VideoFrames),
@@ -105,6 +129,21 @@ pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
     cfg.max_features = ((area / 1000.0) as usize).clamp(200, 400);
     cfg.cell_size = ((area / cfg.max_features as f64).sqrt() * 0.9) as usize;
     let mut vo = Vo::new(cfg).context("VO configuration")?;
+    let mut frame_log = rec
+        .map(|r| {
+            crate::rerun_log::FrameLog::new(
+                r,
+                crate::rerun_log::VO,
+                &crate::rerun_log::frame::CameraInfo {
+                    width: camera.width as u32,
+                    height: camera.height as u32,
+                    focal: [camera.fx, camera.fy],
+                    principal: [camera.cx, camera.cy],
+                    body_from_camera,
+                },
+            )
+        })
+        .transpose()?;
 
     let max = args.max_frames.unwrap_or(usize::MAX);
     let mut est = Trajectory::default();
@@ -152,6 +191,10 @@ pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
             })
             .with_context(|| format!("VO failed on {what}"))?;
         ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        if let Some(log) = frame_log.as_mut() {
+            log.image(t_us, &buf)?;
+            log.estimate(&e, None, *ms.last().unwrap())?;
+        }
         stamps.push(t_us as f64 * 1e-6);
         resets = e.reset_counter;
         metric = matches!(e.scale, ScaleStatus::Metric { .. });
@@ -223,6 +266,9 @@ pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
         serde_json::to_string_pretty(&metrics)? + "\n",
     )
     .with_context(|| format!("cannot write {}", args.out.join("metrics.json").display()))?;
+    if let Some(r) = rec {
+        crate::rerun_log::offline::log_trajectories(r, &est, plot_data.as_ref())?;
+    }
     if let Some((g, e)) = &plot_data {
         // KITTI's world is its first camera frame (y down): top-down is x–z; EuRoC, TUM and the
         // bench are z-up worlds: x–y.

@@ -35,6 +35,7 @@ pub use bench::{BenchResult, bench_render};
 pub use conditions::Conditions;
 pub use gpu::Gpu;
 pub use materials::MaterialTexture;
+pub use mesh::Mesh;
 pub use png::save_gray_png;
 pub use renderer::{
     Frame, FrameRequest, LightState, MAX_LIGHTS, MAX_SUBFRAMES, PlainSurface, RenderOptions,
