@@ -65,6 +65,8 @@ pub struct LoopOptions {
     /// Set from outside (Ctrl-C) to end the run at the next physics step; what was recorded
     /// up to then is kept and the run reports itself interrupted.
     pub cancel: Option<Arc<AtomicBool>>,
+    /// Record each frame and its VO estimate for the Rerun viewer (`None`: no work at all).
+    pub rerun: Option<crate::rerun_log::Recorder>,
 }
 
 impl LoopOptions {
@@ -76,6 +78,7 @@ impl LoopOptions {
             duration,
             progress: None,
             cancel: None,
+            rerun: None,
         }
     }
 
@@ -264,7 +267,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     // The renderer first: its set-up takes seconds on a loaded machine, and the flight
     // controller gives up on physics that does not answer for FC_TIMEOUT once it runs.
     let mut camera = match opts.nav {
-        NavSource::Vo => Some(CameraInLoop::new(scene, opts.seed)?),
+        NavSource::Vo => Some(CameraInLoop::new(scene, opts.seed, opts.rerun.as_ref())?),
         NavSource::Truth => None,
     };
     if let Some(c) = &camera {
@@ -614,6 +617,7 @@ struct CameraInLoop {
     /// The body's recent world poses, for motion blur over the exposure.
     recent: PoseHistory,
     in_flight: Option<InFlight>,
+    rerun: Option<crate::rerun_log::FrameLog>,
 }
 
 /// The body's world poses at the last physics steps, by sim time.
@@ -650,7 +654,11 @@ impl PoseHistory {
 const BLUR_HISTORY_US: u64 = 200_000;
 
 impl CameraInLoop {
-    fn new(scene: &Scenario, seed: u64) -> Result<CameraInLoop> {
+    fn new(
+        scene: &Scenario,
+        seed: u64,
+        rerun: Option<&crate::rerun_log::Recorder>,
+    ) -> Result<CameraInLoop> {
         let world = sim::world::World::from_scenario(scene);
         let gpu = std::sync::Arc::new(sim::render::Gpu::new().map_err(|e| anyhow!("{e}"))?);
         let adapter = gpu.adapter_info();
@@ -669,6 +677,9 @@ impl CameraInLoop {
         cfg.require_metric_scale = scene.rangefinder.is_some() && scene.vo.use_rangefinder;
         cfg.seed = seed;
         let vo = vo::Vo::new(cfg).map_err(|e| anyhow!("VO configuration: {e}"))?;
+        let rerun = rerun
+            .map(|r| crate::rerun_log::FrameLog::new(r, crate::rerun_log::TRUTH, &(&model).into()))
+            .transpose()?;
         Ok(CameraInLoop {
             world,
             renderer,
@@ -681,6 +692,7 @@ impl CameraInLoop {
             adapter,
             recent: PoseHistory::default(),
             in_flight: None,
+            rerun,
         })
     }
 
@@ -789,7 +801,11 @@ impl CameraInLoop {
                 imu: &f.imu,
             })
             .map_err(|e| anyhow!("VO: {e}"))?;
-        rec.vo_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        let vo_ms = started.elapsed().as_secs_f64() * 1e3;
+        rec.vo_ms.push(vo_ms);
+        if let Some(log) = self.rerun.as_mut() {
+            log.camera_frame(&self.last, &est, &f.truth, vo_ms, render_ms)?;
+        }
         Ok(Some(Estimated {
             t_us: f.t_us,
             est,

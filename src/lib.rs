@@ -11,6 +11,7 @@ pub mod mission;
 pub mod outcome;
 pub mod plot;
 pub mod progress;
+pub mod rerun_log;
 pub mod suite;
 pub mod sweep;
 pub mod traj;

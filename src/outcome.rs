@@ -42,7 +42,11 @@ pub fn fly_and_report(scene: &scenes::Scenario, opts: &LoopOptions, out: &Path) 
         closed_loop::Autopilot::Standin => "standin",
         closed_loop::Autopilot::ArduPilot { .. } => "ardupilot",
     };
-    write_outputs(scene, autopilot, opts, &rec, error.as_ref(), out)
+    let outcome = write_outputs(scene, autopilot, opts, &rec, error.as_ref(), out)?;
+    if let Some(r) = &opts.rerun {
+        crate::rerun_log::run::log_run(r, scene, &rec, outcome.passed, &outcome.failures)?;
+    }
+    Ok(outcome)
 }
 
 fn trajectory(poses: &[(f64, Isometry3<f64>)]) -> Trajectory {
