@@ -1030,7 +1030,7 @@ mod tests {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml");
         let text = std::fs::read_to_string(&path).unwrap() + faults;
         let scene = scenes::load_str(&text, &path).unwrap_or_else(|e| panic!("{e}"));
-        let mut cam = CameraInLoop::new(&scene, 1).unwrap();
+        let mut cam = CameraInLoop::new(&scene, 1, None).unwrap();
         let mut rec = Recording::default();
         times
             .iter()
