@@ -310,6 +310,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     // (deliver at, estimate, its world pose, the truth at capture)
     let mut pending: PendingNav = VecDeque::new();
     let mut origin_sent = false;
+    let mut next_origin_us = 0u64;
     let mut last_t;
     // Each fault's start and end, logged at the first step at or after its time.
     let mut fault_events: VecDeque<(f64, String)> =
@@ -352,8 +353,9 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                 .push(fault_events.pop_front().expect("front exists"));
         }
 
-        // ArduPilot takes the origin only once its EKF runs: resend it until armed.
-        if !origin_sent || (!is_standin && !fc_armed && t_us % 1_000_000 < 1_000) {
+        // ArduPilot takes the origin only once its EKF runs: resend it each second until armed.
+        if !origin_sent || (!is_standin && !fc_armed && t_us >= next_origin_us) {
+            next_origin_us = t_us + 1_000_000;
             if !origin_sent && !is_standin {
                 // Its version string (STATUSTEXT) names the flight controller in the report.
                 link_send(

@@ -10,7 +10,7 @@
 
 use std::fs::File;
 use std::net::{SocketAddr, TcpListener};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
@@ -122,7 +122,8 @@ pub fn defaults_file(params: &[(String, f32)]) -> String {
     s
 }
 
-/// Start SITL and wait until it has bound its MAVLink port. The bench then connects; SITL's main loop starts on that connection.
+/// Start SITL and wait until it has bound its MAVLink port. The bench then connects; SITL's
+/// main loop starts on that connection.
 pub fn spawn(cfg: &ArduPilotConfig) -> Result<ArduPilotHandle, ArduPilotError> {
     if !cfg.binary.is_file() {
         return Err(ArduPilotError::NoBinary(cfg.binary.clone()));
@@ -222,11 +223,6 @@ impl ArduPilotHandle {
             let _ = c.kill();
             let _ = c.wait();
         }
-    }
-
-    /// Where its console output goes.
-    pub fn log_path(&self) -> &Path {
-        &self.log
     }
 }
 

@@ -49,6 +49,16 @@ pub enum Nav {
     Truth,
 }
 
+impl Nav {
+    /// The loop's nav source, and the name `metrics.json` and the reports give it.
+    pub fn source(self) -> (NavSource, &'static str) {
+        match self {
+            Nav::Vo => (NavSource::Vo, "vo"),
+            Nav::Truth => (NavSource::Truth, "truth"),
+        }
+    }
+}
+
 pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let scene = scenes::load_file(&args.scene)
         .map_err(|e| anyhow::anyhow!("{e}"))
@@ -69,10 +79,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         },
     };
     let mut opts = LoopOptions::new(
-        match args.nav {
-            Nav::Vo => NavSource::Vo,
-            Nav::Truth => NavSource::Truth,
-        },
+        args.nav.source().0,
         args.seed.unwrap_or(scene.seed),
         args.duration.unwrap_or(scene.duration),
     );

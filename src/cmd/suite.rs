@@ -11,7 +11,6 @@ use anyhow::{Context, Result, bail};
 use indicatif::MultiProgress;
 
 use super::run::Nav;
-use crate::closed_loop::NavSource;
 use crate::suite::baseline::Baseline;
 use crate::suite::{self, SuiteOptions, SuiteResults, report};
 
@@ -156,10 +155,7 @@ fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let (nav, nav_name) = match args.nav {
-        Nav::Vo => (NavSource::Vo, "vo"),
-        Nav::Truth => (NavSource::Truth, "truth"),
-    };
+    let (nav, nav_name) = args.nav.source();
     eprintln!(
         "suite: {} scenes, {jobs} at a time, nav {nav_name}{}",
         files.len(),

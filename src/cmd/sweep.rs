@@ -12,7 +12,6 @@ use anyhow::{Context, Result, bail};
 use indicatif::MultiProgress;
 
 use super::run::Nav;
-use crate::closed_loop::NavSource;
 use crate::suite::{self, SceneResult, SuiteOptions};
 use crate::sweep::{self, Axis, Param, SweepResults};
 
@@ -58,14 +57,11 @@ pub fn run(args: &SweepArgs) -> Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| Path::new("out/sweep").join(&base.name));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let (base, runs) = sweep::plan(&args.scene, &args.params, args.seeds, &out)?;
+    let runs = sweep::plan(&args.scene, &base, &args.params, args.seeds, &out)?;
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let (nav, nav_name) = match args.nav {
-        Nav::Vo => (NavSource::Vo, "vo"),
-        Nav::Truth => (NavSource::Truth, "truth"),
-    };
+    let (nav, nav_name) = args.nav.source();
     eprintln!(
         "sweep `{}`: {} runs ({} cells × {} seeds), {jobs} at a time, nav {nav_name}",
         base.name,

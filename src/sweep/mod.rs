@@ -137,14 +137,16 @@ pub struct Run {
     pub scene: scenes::Scenario,
 }
 
-/// Every run of the grid, each loaded strictly. Each run's scene is written to
-/// `out/<run name>/scene.toml` — the exact file it flies, which a load error points into.
+/// Every run of the grid over `base` (the scene `scene_file` holds, already loaded), each
+/// loaded strictly. Each run's scene is written to `out/<run name>/scene.toml` — the exact
+/// file it flies, which a load error points into.
 pub fn plan(
     scene_file: &Path,
+    base: &scenes::Scenario,
     params: &[Param],
     seeds: usize,
     out: &Path,
-) -> Result<(scenes::Scenario, Vec<Run>)> {
+) -> Result<Vec<Run>> {
     if params.is_empty() || params.len() > 2 {
         bail!("a sweep takes one or two parameters (a heat map has two axes)");
     }
@@ -154,7 +156,6 @@ pub fn plan(
     if seeds == 0 {
         bail!("--seeds is at least 1");
     }
-    let base = scenes::load_file(scene_file).map_err(|e| anyhow::anyhow!("{e}"))?;
     let text = std::fs::read_to_string(scene_file)
         .with_context(|| format!("reading {}", scene_file.display()))?;
     let doc: toml::Table = text
@@ -220,7 +221,7 @@ pub fn plan(
             });
         }
     }
-    Ok((base, runs))
+    Ok(runs)
 }
 
 /// One parameter as `sweep.json` keeps it.
@@ -480,7 +481,8 @@ mod tests {
             Param::parse("light_scale=1,0.5").unwrap(),
             Param::parse("camera.noise.read=1.5,4,8").unwrap(),
         ];
-        let (base, runs) = plan(&scene, &params, 2, dir.path()).unwrap();
+        let base = scenes::load_file(&scene).unwrap();
+        let runs = plan(&scene, &base, &params, 2, dir.path()).unwrap();
         assert_eq!(runs.len(), 2 * 3 * 2);
         let r = &runs[3 * 2 + 2 + 1]; // light 0.5, noise 4, second seed
         assert_eq!((r.cell.clone(), r.seed), (vec![1, 1], base.seed + 1));
@@ -497,7 +499,7 @@ mod tests {
         assert_eq!(again.camera.noise.read, 4.0);
 
         let twice = [params[0].clone(), params[0].clone()];
-        assert!(plan(&scene, &twice, 1, dir.path()).is_err());
+        assert!(plan(&scene, &base, &twice, 1, dir.path()).is_err());
     }
 
     #[test]
