@@ -10,6 +10,14 @@ export VOBENCH_PYTHON="$root/.venv/bin/python"
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 chmod 700 "$XDG_RUNTIME_DIR" 2>/dev/null || true
 step() { echo; echo "== $* =="; }
+# A clean clone builds once: incremental state would only cost disk (~4 GB) and time.
+[ "${CI:-}" = "true" ] && export CARGO_INCREMENTAL=0
+# Disk is the first thing to run out on a small machine (a full disk shows as ld's
+# "Bus error"): say how much there is, before and after.
+disk() { df -h --output=avail,target "${CARGO_TARGET_DIR:-$root/target}" 2>/dev/null | tail -1 \
+  || df -h --output=avail,target "$root" | tail -1; }
+echo "disk free: $(disk)"
+trap 'echo "disk free at exit: $(disk)"' EXIT
 step "cargo fmt --check"
 cargo fmt --all -- --check
 step "cargo clippy --all-targets -- -D warnings"
