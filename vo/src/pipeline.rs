@@ -20,7 +20,7 @@ use crate::image::ImageView;
 use crate::klt::{KltParams, track};
 use crate::pnp::{PoseCw, RotationPrior, pnp_ransac_with_prior};
 use crate::pyramid::Pyramid;
-use crate::ransac::{essential_ransac, rotation_ransac};
+use crate::ransac::{essential_ransac, rotation_ransac, translation_ransac};
 use crate::scale::{HeightScale, ScaleEstimator, scale_sample};
 use crate::triangulate::{parallax, reprojection_error2, triangulate};
 use crate::window::KeyframeWindow;
@@ -325,6 +325,12 @@ pub struct Vo {
     prev_claimed: bool,
     /// This frame's gyro-predicted world → camera rotation.
     rot_prior: Option<RotationPrior>,
+    /// The gyro's camera rotation since the initialisation reference and since the last
+    /// keyframe; `None` where a frame came without IMU samples.
+    gyro_since_ref: GyroSince,
+    gyro_since_kf: GyroSince,
+    /// The last gyro rate of the previous frame's IMU batch (holds until the next sample).
+    held_gyro: Option<[f64; 3]>,
     window: KeyframeWindow,
 }
 
@@ -376,6 +382,9 @@ impl Vo {
             heights_since_init: 0,
             prev_claimed: false,
             rot_prior: None,
+            gyro_since_ref: GyroSince::default(),
+            gyro_since_kf: GyroSince::default(),
+            held_gyro: None,
             window: KeyframeWindow::new(cfg.local_ba_keyframes),
             cfg,
         })
@@ -423,7 +432,8 @@ impl Vo {
                 prev_us: prev,
             });
         }
-        let dt = self.last_t.map(|p| (f.t_us - p) as f64 * 1e-6);
+        let prev_t = self.last_t;
+        let dt = prev_t.map(|p| (f.t_us - p) as f64 * 1e-6);
         self.last_t = Some(f.t_us);
         self.cur_range = f
             .range_m
@@ -441,13 +451,22 @@ impl Vo {
         }
 
         self.cur.build(&f.image);
+        let held_before = self.held_gyro;
+        if let Some(s) = f.imu.last() {
+            self.held_gyro = Some(s.gyro);
+        }
         if self.has_prev {
             self.frozen_frames = if frame_identical(&self.prev, &self.cur) {
                 self.frozen_frames + 1
             } else {
                 0
             };
-            let r_pred = predict_camera_rotation(f.imu, &self.cfg.body_from_camera);
+            let r_pred = prev_t.and_then(|p| {
+                predict_camera_rotation(f.imu, (p, f.t_us), held_before, &self.cfg.body_from_camera)
+            });
+            let dt_s = dt.unwrap_or(0.0);
+            self.gyro_since_ref.advance(r_pred.as_ref(), dt_s);
+            self.gyro_since_kf.advance(r_pred.as_ref(), dt_s);
             self.track_features(r_pred.as_ref());
             // World → camera now = (cam_cur ← cam_prev) · (world → cam_prev), when the
             // previous rotation came from the map (a rotation-only fit of a moving camera
@@ -466,6 +485,10 @@ impl Vo {
         let mut keyframe = false;
         match self.state {
             TrackingState::Tracking => match self.track_pose() {
+                // A map that turns the camera where the gyro says it did not is a wrong map
+                // (a mirrored or collapsed initialisation, features on a moving thing): drop
+                // it rather than claim a pose from it.
+                Some(_) if !self.gyro_agrees_since_keyframe() => self.lose(),
                 Some(h) => {
                     info = Some(h);
                     keyframe = self.maybe_keyframe();
@@ -646,6 +669,17 @@ impl Vo {
         }
         self.init_ref_pose = self.pose;
         self.init_ref_range = self.cur_range;
+        self.gyro_since_ref.restart();
+    }
+
+    /// Whether the map's rotation since the last keyframe, and since the map's reference
+    /// frame, matches the gyro's (true without IMU): the first catches a sudden wrong turn,
+    /// the second a slow one.
+    fn gyro_agrees_since_keyframe(&self) -> bool {
+        let rel =
+            |from: &PoseCw| Rotation3::from_matrix_unchecked(self.pose.r * from.r.transpose());
+        self.gyro_since_kf.agrees(&rel(&self.kf_pose))
+            && self.gyro_since_ref.agrees(&rel(&self.init_ref_pose))
     }
 
     /// Initialisation / re-initialisation by five-point RANSAC against a reference frame.
@@ -677,13 +711,38 @@ impl Vo {
         let f1: Vec<Vector3<f64>> = x1.iter().map(|v| v.normalize()).collect();
         let f2: Vec<Vector3<f64>> = x2.iter().map(|v| v.normalize()).collect();
         let ang_th = self.cfg.essential_threshold_px / self.cfg.camera.focal();
-        let rot = rotation_ransac(&f1, &f2, 2.0 * ang_th, 0.999, 200, &mut self.rng);
+        // Rotation only: the gyro's where there is one (a vision fit takes the parallax of a
+        // slow translation for rotation); a rotation fit that fails means no usable features.
+        let gyro = self.gyro_since_ref.r;
+        let rot = match (
+            rotation_ransac(&f1, &f2, 2.0 * ang_th, 0.999, 200, &mut self.rng),
+            gyro,
+        ) {
+            (Some(_), Some(g)) => Some(g),
+            (r, _) => r.map(|r| r.0),
+        };
         if raw_parallax < self.deg(self.cfg.init_parallax_deg) {
-            self.rotate_only(rot.as_ref().map(|r| r.0));
+            self.rotate_only(rot);
             return false;
         }
-        let Some(rp) = essential_ransac(&x1, &x2, ang_th, 0.999, 300, &mut self.rng) else {
-            self.rotate_only(rot.as_ref().map(|r| r.0));
+        // The five-point essential matrix, checked against the gyro: where their rotations
+        // part (a small climb of a forward camera looks like a pitch to the five-point
+        // solver), the gyro's rotation is taken and only the translation solved for. Where
+        // they agree, the image's rotation is the finer one (no bias, no time offset).
+        let five = essential_ransac(&x1, &x2, ang_th, 0.999, 300, &mut self.rng);
+        let solved = match gyro {
+            Some(g)
+                if five.as_ref().is_none_or(|rp| {
+                    (Rotation3::from_matrix_unchecked(rp.rotation) * g.inverse()).angle()
+                        > INIT_GYRO_AGREE_RAD
+                }) =>
+            {
+                translation_ransac(&x1, &x2, g.matrix(), ang_th, 0.999, 100, &mut self.rng)
+            }
+            _ => five,
+        };
+        let Some(rp) = solved else {
+            self.rotate_only(rot);
             return false;
         };
         // Parallax left after removing the rotation: pure rotation has none.
@@ -696,7 +755,7 @@ impl Vo {
         if rp.num_inliers * 2 < 3 * self.cfg.min_inliers
             || comp_parallax < self.deg(self.cfg.init_parallax_deg)
         {
-            self.rotate_only(rot.as_ref().map(|r| r.0));
+            self.rotate_only(rot);
             return false;
         }
         // Triangulate in the reference camera frame, baseline 1.
@@ -730,7 +789,7 @@ impl Vo {
             }
         }
         if pts.len() * 2 < 3 * self.cfg.min_inliers {
-            self.rotate_only(rot.as_ref().map(|r| r.0));
+            self.rotate_only(rot);
             return false;
         }
         // Map scale: the first map has median depth 1 unit... unless we have been here before,
@@ -966,6 +1025,7 @@ impl Vo {
             t.kf_x = Some(t.x);
         }
         self.kf_pose = self.pose;
+        self.gyro_since_kf.restart();
         self.lm_at_kf = self.tracks.iter().filter(|t| t.landmark.is_some()).count();
     }
 
@@ -1001,7 +1061,16 @@ impl Vo {
         if !(range.is_finite() && range > 0.05) {
             return;
         }
-        let ray = self.cfg.body_from_camera.rotation.inverse() * self.cfg.rangefinder_dir_body;
+        // The floor is level in the world, not against a tilted drone's beam: heights are
+        // taken along the map's down (in this camera's frame) and the range projected on it.
+        let up = self.up_world();
+        let (r_wb, _) = self.body_in_world(&self.pose);
+        let cos = -(r_wb * self.cfg.rangefinder_dir_body).dot(&up);
+        if cos < 0.7 {
+            return;
+        }
+        let ray = self.pose.r * -up;
+        let range = range * cos;
         let pts: Vec<Vector3<f64>> = self
             .tracks
             .iter()
@@ -1223,24 +1292,73 @@ impl Vo {
     }
 }
 
-/// Rotation of camera bearings from the previous frame to the current one (`f_cur = R f_prev`
-/// for a distant point), integrated from the gyro samples between the frames; `None` without
-/// at least two samples.
+/// Rotation of camera bearings from the frame at `from_us` to the one at `to_us` (`f_cur = R
+/// f_prev` for a distant point), integrated from the gyro over the whole interval: each
+/// sample's rate holds until the next, `held` (the last rate before this batch) covers the
+/// start. Integrating only between the batch's own samples would miss one IMU period per
+/// frame — a tenth of every turn at 400 Hz and 30 frames per second. `None` without samples.
 pub fn predict_camera_rotation(
     imu: &[ImuSample],
+    (from_us, to_us): (u64, u64),
+    held: Option<[f64; 3]>,
     body_from_camera: &Isometry3<f64>,
 ) -> Option<Rotation3<f64>> {
-    if imu.len() < 2 {
+    let mut rate = held.or_else(|| imu.first().map(|s| s.gyro))?;
+    if to_us <= from_us {
         return None;
     }
     let mut r_b = Rotation3::identity(); // body_prev ← body_cur
-    for w in imu.windows(2) {
-        let dt = w[1].t_us.saturating_sub(w[0].t_us) as f64 * 1e-6;
-        r_b *= Rotation3::new(Vector3::from(w[0].gyro) * dt);
+    let mut t = from_us;
+    for s in imu {
+        let ts = s.t_us.clamp(t, to_us);
+        r_b *= Rotation3::new(Vector3::from(rate) * ((ts - t) as f64 * 1e-6));
+        t = ts;
+        rate = s.gyro;
     }
+    r_b *= Rotation3::new(Vector3::from(rate) * ((to_us - t) as f64 * 1e-6));
     let r_bc = body_from_camera.rotation.to_rotation_matrix();
     // cam_cur ← cam_prev = R_cb · (body_prev ← body_cur)ᵀ · R_bc.
     Some(r_bc.inverse() * r_b.inverse() * r_bc)
+}
+
+/// Camera rotation (cam_now ← cam_then) integrated from the gyro since a reference frame.
+#[derive(Clone, Copy, Debug, Default)]
+struct GyroSince {
+    /// `None` before the first restart or after a frame without IMU samples.
+    r: Option<Rotation3<f64>>,
+    elapsed_s: f64,
+}
+
+/// Disagreement between the map's and the gyro's rotation tolerated at once: the gyro's noise
+/// over a second is ~0.1°, the map's rotation error of a good fit a fraction of a degree…
+const GYRO_AGREE_RAD: f64 = 3.0 * std::f64::consts::PI / 180.0;
+/// …plus an unmodelled gyro bias of up to this, per second since the reference.
+const GYRO_BIAS_RAD_S: f64 = 1.0 * std::f64::consts::PI / 180.0;
+/// A five-point rotation further than this from the gyro's is not taken at initialisation.
+const INIT_GYRO_AGREE_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
+
+impl GyroSince {
+    fn restart(&mut self) {
+        self.r = Some(Rotation3::identity());
+        self.elapsed_s = 0.0;
+    }
+
+    /// One frame further: `r_pred` is cam_cur ← cam_prev from the gyro.
+    fn advance(&mut self, r_pred: Option<&Rotation3<f64>>, dt_s: f64) {
+        self.r = match (self.r, r_pred) {
+            (Some(r), Some(p)) => Some(p * r),
+            _ => None,
+        };
+        self.elapsed_s += dt_s;
+    }
+
+    /// Whether a rotation cam_now ← cam_then from vision is within the gyro's tolerance of the
+    /// gyro's own (true where there is no gyro to compare with).
+    fn agrees(&self, vision: &Rotation3<f64>) -> bool {
+        let Some(g) = self.r else { return true };
+        let tol = GYRO_AGREE_RAD + GYRO_BIAS_RAD_S * self.elapsed_s;
+        (vision * g.inverse()).angle() <= tol
+    }
 }
 
 /// Median (reorders `v`); 0 for an empty slice.
@@ -1293,12 +1411,21 @@ mod tests {
                 accel: [0.0, 0.0, 9.81],
             })
             .collect();
-        let rc = predict_camera_rotation(&imu, &t_bc).unwrap();
-        let ahead = rc * Vector3::new(0.0, 0.0, 1.0);
-        assert!(
-            (ahead.x - 0.1f64.sin()).abs() < 1e-9 && ahead.y.abs() < 1e-12,
-            "{ahead}"
-        );
-        assert!(predict_camera_rotation(&imu[..1], &t_bc).is_none());
+        let ahead = |rc: Rotation3<f64>| rc * Vector3::new(0.0, 0.0, 1.0);
+        let check = |a: Vector3<f64>| {
+            assert!(
+                (a.x - 0.1f64.sin()).abs() < 1e-9 && a.y.abs() < 1e-12,
+                "{a}"
+            )
+        };
+        check(ahead(
+            predict_camera_rotation(&imu, (0, 10_000), None, &t_bc).unwrap(),
+        ));
+        // A batch that starts and ends inside the frame interval (samples at 2…8 ms): the
+        // previous batch's rate covers the start, the last sample's the end.
+        let inner = &imu[2..9];
+        let rc = predict_camera_rotation(inner, (0, 10_000), Some([0.0, 0.0, 10.0]), &t_bc);
+        check(ahead(rc.unwrap()));
+        assert!(predict_camera_rotation(&[], (0, 10_000), None, &t_bc).is_none());
     }
 }

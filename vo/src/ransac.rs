@@ -1,5 +1,6 @@
 //! RANSAC estimators with adaptive iteration counts and a seeded RNG (deterministic runs):
-//! the essential matrix (five-point) with cheirality pose recovery, and rotation only.
+//! the essential matrix (five-point) with cheirality pose recovery, the translation alone when
+//! the gyro gives the rotation (two-point), and rotation only.
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::Rng;
@@ -133,6 +134,123 @@ pub fn essential_ransac(
     })
 }
 
+/// Translation direction for a known rotation (`x2 = R x1 + t`, R from the gyro): each
+/// correspondence says t ⊥ (R x1) × x2, so two give t, RANSAC finds the inliers (MSAC on the
+/// Sampson distance of E = [t]ₓR, `threshold` in normalised units), a least-squares fit over
+/// them refines t, and cheirality picks its sign. Small vertical or sideways motion of a
+/// forward camera looks almost like a small pitch or yaw to the five-point solver; with the
+/// rotation known, that ambiguity is gone.
+pub fn translation_ransac(
+    x1: &[Vector3<f64>],
+    x2: &[Vector3<f64>],
+    rotation: &Matrix3<f64>,
+    threshold: f64,
+    confidence: f64,
+    max_iters: usize,
+    rng: &mut ChaCha8Rng,
+) -> Option<RelativePose> {
+    let n = x1.len();
+    if n < 8 || n != x2.len() {
+        return None;
+    }
+    let th2 = threshold * threshold;
+    let normals: Vec<Vector3<f64>> = x1
+        .iter()
+        .zip(x2)
+        .map(|(a, b)| (rotation * a).cross(b))
+        .collect();
+    let essential = |t: &Vector3<f64>| t.cross_matrix() * rotation;
+    let score = |e: &Matrix3<f64>| {
+        let mut cost = 0.0;
+        let mut inl = 0;
+        for (p, q) in x1.iter().zip(x2) {
+            let d = sampson(e, p, q);
+            if d < th2 {
+                inl += 1;
+                cost += d;
+            } else {
+                cost += th2;
+            }
+        }
+        (cost, inl)
+    };
+    let mut idx = [0usize; 2];
+    let mut best: Option<(f64, Vector3<f64>)> = None;
+    let mut iters = max_iters;
+    let mut it = 0;
+    while it < iters {
+        it += 1;
+        sample_distinct(rng, n, &mut idx);
+        let t = normals[idx[0]].cross(&normals[idx[1]]);
+        let norm = t.norm();
+        if norm.is_nan() || norm <= 1e-12 {
+            continue;
+        }
+        let t = t / norm;
+        let (cost, inl) = score(&essential(&t));
+        if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+            best = Some((cost, t));
+            iters = adaptive_iterations(inl as f64 / n as f64, 2, confidence, max_iters).max(it);
+        }
+    }
+    let (_, t0) = best?;
+    let inliers_of = |t: &Vector3<f64>| -> Vec<bool> {
+        let e = essential(t);
+        x1.iter()
+            .zip(x2)
+            .map(|(p, q)| sampson(&e, p, q) < th2)
+            .collect()
+    };
+    // Least squares over the inliers: t spans the null space of Σ n̂ n̂ᵀ.
+    let mut inliers = inliers_of(&t0);
+    let mut m = Matrix3::zeros();
+    for (nv, _) in normals.iter().zip(&inliers).filter(|(_, i)| **i) {
+        let l = nv.norm();
+        if l > 1e-12 {
+            let u = nv / l;
+            m += u * u.transpose();
+        }
+    }
+    let eig = m.symmetric_eigen();
+    let k = eig.eigenvalues.imin();
+    let mut t = eig.eigenvectors.column(k).into_owned();
+    if t.dot(&t0) < 0.0 {
+        t = -t;
+    }
+    let refined = inliers_of(&t);
+    if refined.iter().filter(|b| **b).count() >= inliers.iter().filter(|b| **b).count() {
+        inliers = refined;
+    } else {
+        t = t0;
+    }
+    let num_inliers = inliers.iter().filter(|b| **b).count();
+    let front = |t: &Vector3<f64>| {
+        (0..n)
+            .filter(|&i| inliers[i])
+            .filter(|&i| {
+                triangulate(
+                    &Matrix3::identity(),
+                    &Vector3::zeros(),
+                    rotation,
+                    t,
+                    &x1[i],
+                    &x2[i],
+                )
+                .is_some_and(|p| p.z > 0.0 && (rotation * p + t).z > 0.0)
+            })
+            .count()
+    };
+    let (fp, fm) = (front(&t), front(&-t));
+    let (translation, num_in_front) = if fp >= fm { (t, fp) } else { (-t, fm) };
+    Some(RelativePose {
+        rotation: *rotation,
+        translation,
+        inliers,
+        num_inliers,
+        num_in_front,
+    })
+}
+
 /// Pure-rotation model `f2 ≈ R f1` on unit bearings, two-point RANSAC with a Kabsch fit;
 /// `threshold` is the angular error in radians. Returns the rotation refitted on all inliers
 /// and the inlier mask.
@@ -242,6 +360,45 @@ mod tests {
             rp.num_inliers
         );
         assert!(rp.num_in_front >= 145);
+    }
+
+    #[test]
+    fn translation_ransac_with_a_known_rotation_recovers_the_direction() {
+        // A forward camera climbing 2 cm (along its −y) with a tiny pitch: the case where the
+        // five-point solver confuses translation and rotation.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let r = Rotation3::from_euler_angles(0.003, 0.0, 0.0).into_inner();
+        let t: Vector3<f64> = Vector3::new(0.0, -1.0, 0.05).normalize();
+        let (mut x1, mut x2) = (Vec::new(), Vec::new());
+        for i in 0..150 {
+            let p: Vector3<f64> = Vector3::new(
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(2.0..8.0),
+            );
+            let q = r * p + t * 0.02;
+            x1.push(p / p.z);
+            let mut b = q / q.z;
+            if i % 5 == 0 {
+                b.x += rng.random_range(-0.05..0.05);
+                b.y += rng.random_range(-0.05..0.05);
+            }
+            x2.push(b);
+        }
+        let rp = translation_ransac(&x1, &x2, &r, 1.0 / 500.0, 0.999, 100, &mut rng).unwrap();
+        assert!((rp.translation - t).norm() < 5e-3, "{}", rp.translation);
+        assert_eq!(rp.rotation, r);
+        assert!(
+            rp.num_inliers >= 115 && rp.num_inliers <= 125,
+            "{}",
+            rp.num_inliers
+        );
+        assert!(rp.num_in_front >= 110);
+        // A wrong rotation (the gyro lying by 2° about the optical axis, which no translation
+        // mimics) cannot explain the points: few inliers.
+        let wrong = Rotation3::from_euler_angles(0.003, 0.0, 0.035).into_inner();
+        let bad = translation_ransac(&x1, &x2, &wrong, 1.0 / 500.0, 0.999, 100, &mut rng).unwrap();
+        assert!(bad.num_inliers < 60, "{}", bad.num_inliers);
     }
 
     #[test]

@@ -218,3 +218,48 @@ fn synthetic_room_sim3_ate_is_about_a_centimetre() {
         "scale drift {first} -> {last}"
     );
 }
+
+/// IMU samples for frame `i` (body = camera here) with the camera turning at `omega` rad/s.
+fn gyro_for(i: usize, omega: Vector3<f64>) -> Vec<vo::ImuSample> {
+    let t0 = i.saturating_sub(1) as u64 * 33_333;
+    (0..=4)
+        .map(|k| vo::ImuSample {
+            t_us: t0 + k * 33_333 / 4,
+            gyro: omega.into(),
+            accel: [0.0, -9.81, 0.0],
+        })
+        .collect()
+}
+
+/// The gyro and the camera must agree on how the camera turned: with the true turn rate the
+/// VO maps and tracks as without IMU; with a gyro that reports a turn the images do not show
+/// (a wrong five-point decomposition would look just like this), it never claims a pose.
+#[test]
+fn a_map_that_disagrees_with_the_gyro_is_never_claimed() {
+    // pose_at turns the camera by 0.002 rad per frame about its y axis.
+    let true_rate = Vector3::new(0.0, 0.002 / 0.033_333, 0.0);
+    let lying_rate = Vector3::new(0.0, 0.0, 0.5);
+    for (rate, honest) in [(true_rate, true), (lying_rate, false)] {
+        let mut vo = Vo::new(VoConfig::new(camera())).unwrap();
+        let mut tracked = 0;
+        for i in 0..40 {
+            let imu = gyro_for(i, rate);
+            let e = vo
+                .process(&FrameInput {
+                    t_us: i as u64 * 33_333,
+                    image: ImageView::new(&render(&pose_at(i), false), W, H, W).unwrap(),
+                    range_m: None,
+                    imu: &imu,
+                })
+                .unwrap();
+            if e.state == TrackingState::Tracking && e.quality > 0 {
+                tracked += 1;
+            }
+        }
+        if honest {
+            assert!(tracked >= 20, "honest gyro: tracked only {tracked} of 40");
+        } else {
+            assert_eq!(tracked, 0, "claimed a pose the gyro contradicts");
+        }
+    }
+}
