@@ -1,5 +1,5 @@
-//! Speed of the default (KLT) pipeline on 640×480 frames of the synthetic room, one core:
-//! `cargo run --release -p vo --example bench_synthetic [FRAMES] [REPS]`. Frames are rendered first,
+//! Speed of the pipeline on 640×480 frames of the synthetic room, one core:
+//! `cargo run --release -p vo --example bench_synthetic [FRAMES] [REPS] [klt|orb]`. Frames are rendered first,
 //! only `Vo::process` is timed (per frame, the fastest of REPS identical passes). Prints mean / median / p99 ms per frame and the Sim(3) ATE.
 
 #[path = "../tests/common/room.rs"]
@@ -36,11 +36,18 @@ fn main() {
         .nth(2)
         .and_then(|a| a.parse().ok())
         .unwrap_or(5);
+    let frontend = match std::env::args().nth(3).as_deref() {
+        None | Some("klt") => vo::Frontend::Klt,
+        Some("orb") => vo::Frontend::Orb,
+        Some(o) => panic!("frontend {o}: expected klt or orb"),
+    };
     let mut ms = vec![f64::MAX; n];
     let (mut est, mut gt) = (Vec::new(), Vec::new());
     for rep in 0..reps {
         let cam = CameraIntrinsics::pinhole(w, h, f, f, w as f64 / 2.0, h as f64 / 2.0);
-        let mut vo = Vo::new(VoConfig::new(cam)).unwrap();
+        let mut cfg = VoConfig::new(cam);
+        cfg.frontend = frontend;
+        let mut vo = Vo::new(cfg).unwrap();
         for (i, img) in frames.iter().enumerate() {
             let input = FrameInput {
                 t_us: i as u64 * 33_333,
@@ -77,7 +84,8 @@ fn main() {
         .sqrt();
     let path: f64 = gt.windows(2).map(|p| (p[1] - p[0]).norm()).sum();
     println!(
-        "640x480 KLT: {n} frames, mean {mean:.3} ms, median {:.3} ms, p99 {p99:.3} ms; tracked {}/{n}, Sim(3) ATE {:.4} m over {path:.2} m",
+        "640x480 {}: {n} frames, mean {mean:.3} ms, median {:.3} ms, p99 {p99:.3} ms; tracked {}/{n}, Sim(3) ATE {:.4} m over {path:.2} m",
+        frontend.name(),
         s[s.len() / 2],
         est.len(),
         ate

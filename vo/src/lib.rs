@@ -10,8 +10,10 @@ pub mod camera;
 pub mod error;
 pub mod fast;
 pub mod five_point;
+pub mod frontend;
 pub mod image;
 pub mod klt;
+pub mod orb;
 pub mod pipeline;
 pub mod pnp;
 pub mod pyramid;
@@ -22,6 +24,7 @@ pub mod window;
 
 pub use camera::CameraIntrinsics;
 pub use error::VoError;
+pub use frontend::Frontend;
 pub use image::{GrayImage, ImageView};
 pub use pipeline::{
     FrameInput, ImuSample, ScaleStatus, TrackedPoint, TrackingState, Vo, VoConfig, VoEstimate,

@@ -1,4 +1,4 @@
-//! The VO pipeline: KLT tracks → (initialisation by five-point RANSAC | tracking by P3P-RANSAC
+//! The VO pipeline: tracks from the frontend (KLT or ORB, see [`crate::frontend`]) → (initialisation by five-point RANSAC | tracking by P3P-RANSAC
 //! against a small local map) → keyframes with triangulation and a local bundle adjustment over
 //! the last keyframes (`window`) → scale → per-frame estimate.
 //!
@@ -15,9 +15,11 @@ use rand_chacha::ChaCha8Rng;
 use crate::VoError;
 use crate::bundle::BundleParams;
 use crate::camera::CameraIntrinsics;
-use crate::fast::{Corner, FastParams, Grid, detect_in_free_cells};
+use crate::fast::{Corner, FastParams, Grid};
+use crate::frontend::{Features, Frontend};
 use crate::image::ImageView;
-use crate::klt::{KltParams, track};
+use crate::klt::KltParams;
+use crate::orb::{Descriptor, OrbParams, TrackQuery};
 use crate::pnp::{PoseCw, RotationPrior, pnp_ransac_with_prior};
 use crate::pyramid::Pyramid;
 use crate::ransac::{essential_ransac, rotation_ransac};
@@ -37,8 +39,12 @@ pub struct VoConfig {
     /// Grid cell side in pixels; one feature per cell.
     pub cell_size: usize,
     pub pyramid_levels: usize,
+    /// Which frontend makes and follows the tracks (KLT by default).
+    pub frontend: Frontend,
     pub fast: FastParams,
     pub klt: KltParams,
+    /// ORB settings, used when `frontend` is [`Frontend::Orb`].
+    pub orb: OrbParams,
     /// Sampson threshold of the five-point RANSAC, pixels.
     pub essential_threshold_px: f64,
     /// Reprojection threshold of PnP and triangulation, pixels.
@@ -82,8 +88,10 @@ impl VoConfig {
             max_features: 200,
             cell_size: 32,
             pyramid_levels: 4,
+            frontend: Frontend::Klt,
             fast: FastParams::default(),
             klt: KltParams::default(),
+            orb: OrbParams::default(),
             essential_threshold_px: 1.0,
             reprojection_threshold_px: 2.0,
             pixel_sigma_px: 0.7,
@@ -239,6 +247,8 @@ struct Track {
     init_x: Option<Vector3<f64>>,
     landmark: Option<Vector3<f64>>,
     inlier: bool,
+    /// Appearance at the last match (ORB; zero with KLT, which needs none).
+    desc: Descriptor,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -277,6 +287,7 @@ pub struct Vo {
     prev: Pyramid,
     cur: Pyramid,
     has_prev: bool,
+    features: Features,
     grid: Grid,
     tracks: Vec<Track>,
     next_id: u64,
@@ -284,7 +295,10 @@ pub struct Vo {
     pts: Vec<[f32; 2]>,
     guesses: Vec<[f32; 2]>,
     tracked: Vec<Option<[f32; 2]>>,
+    tracked_desc: Vec<Descriptor>,
+    queries: Vec<TrackQuery>,
     corners: Vec<Corner>,
+    corner_desc: Vec<Descriptor>,
     state: TrackingState,
     initialised_once: bool,
     reset_counter: u32,
@@ -338,13 +352,17 @@ impl Vo {
             prev: Pyramid::new(cfg.pyramid_levels),
             cur: Pyramid::new(cfg.pyramid_levels),
             has_prev: false,
+            features: Features::new(cfg.frontend, cfg.orb),
             grid,
             tracks: Vec::with_capacity(cfg.max_features * 2),
             next_id: 0,
             pts: Vec::with_capacity(cfg.max_features * 2),
             guesses: Vec::with_capacity(cfg.max_features * 2),
             tracked: Vec::with_capacity(cfg.max_features * 2),
+            tracked_desc: Vec::with_capacity(cfg.max_features * 2),
+            queries: Vec::with_capacity(cfg.max_features * 2),
             corners: Vec::with_capacity(cfg.max_features * 2),
+            corner_desc: Vec::with_capacity(cfg.max_features * 2),
             state: TrackingState::Initializing,
             initialised_once: false,
             reset_counter: 0,
@@ -441,6 +459,7 @@ impl Vo {
         }
 
         self.cur.build(&f.image);
+        self.features.begin_frame(&self.cur);
         if self.has_prev {
             self.frozen_frames = if frame_identical(&self.prev, &self.cur) {
                 self.frozen_frames + 1
@@ -552,6 +571,7 @@ impl Vo {
     fn track_features(&mut self, r_pred: Option<&Rotation3<f64>>) {
         self.pts.clear();
         self.guesses.clear();
+        self.queries.clear();
         let cam = self.cfg.camera;
         for t in &self.tracks {
             self.pts.push(t.px);
@@ -565,14 +585,21 @@ impl Vo {
                 None => [t.px[0] + t.flow[0], t.px[1] + t.flow[1]],
             };
             self.guesses.push(g);
+            self.queries.push(TrackQuery {
+                guess: g,
+                desc: t.desc,
+                fresh: t.age == 0,
+            });
         }
-        track(
+        self.features.track(
             &self.prev,
             &self.cur,
             &self.pts,
             &self.guesses,
+            &self.queries,
             &self.cfg.klt,
             &mut self.tracked,
+            &mut self.tracked_desc,
         );
         let mut i = 0;
         let tracked = &self.tracked;
@@ -581,10 +608,16 @@ impl Vo {
             i += 1;
             keep
         });
-        for (k, r) in self.tracked.iter().flatten().enumerate() {
+        let found = self
+            .tracked
+            .iter()
+            .zip(&self.tracked_desc)
+            .filter_map(|(r, d)| r.map(|r| (r, d)));
+        for (k, (r, d)) in found.enumerate() {
             let t = &mut self.tracks[k];
             t.flow = [r[0] - t.px[0], r[1] - t.px[1]];
-            t.px = *r;
+            t.px = r;
+            t.desc = *d;
             let n = cam.unproject(r[0] as f64, r[1] as f64);
             t.x = Vector3::new(n.x, n.y, 1.0);
             t.age += 1;
@@ -606,15 +639,16 @@ impl Vo {
             border,
             ..self.cfg.fast
         };
-        detect_in_free_cells(
-            self.cur.level(0),
+        self.features.detect(
+            &self.cur,
             &mut self.grid,
             &fp,
             self.cfg.max_features - self.tracks.len(),
             &mut self.corners,
+            &mut self.corner_desc,
         );
         let cam = self.cfg.camera;
-        for c in &self.corners {
+        for (c, d) in self.corners.iter().zip(&self.corner_desc) {
             let n = cam.unproject(c.x as f64, c.y as f64);
             let x = Vector3::new(n.x, n.y, 1.0);
             self.tracks.push(Track {
@@ -628,6 +662,7 @@ impl Vo {
                 init_x: None,
                 landmark: None,
                 inlier: false,
+                desc: *d,
             });
             self.next_id += 1;
         }
