@@ -100,6 +100,8 @@ pub struct Recording {
     /// The true body pose at each delivered estimate's capture time (pairs with `nav`).
     pub nav_truth: Vec<Isometry3<f64>>,
     pub vo_samples: Vec<VoSample>,
+    /// The frontend the VO ran with, as its own configuration says (`None`: truth as nav).
+    pub vo_frontend: Option<&'static str>,
     /// The flight controller's belief (LOCAL_POSITION_NED, converted), by its own time stamp.
     pub ekf: Vec<(f64, Vector3<f64>)>,
     pub vo_ms: Vec<f64>,
@@ -272,6 +274,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     };
     if let Some(c) = &camera {
         rec.adapter = Some(c.adapter.clone());
+        rec.vo_frontend = Some(c.vo.config().frontend.name());
     }
     let mut fc = Some(Fc::start(scene, opts, physics_addr)?);
     let is_standin = matches!(fc, Some(Fc::Standin(_)));
@@ -652,6 +655,14 @@ impl PoseHistory {
     }
 }
 
+/// The scene's `vo.frontend` as the VO crate names it.
+pub fn vo_frontend(f: scenes::Frontend) -> vo::Frontend {
+    match f {
+        scenes::Frontend::Klt => vo::Frontend::Klt,
+        scenes::Frontend::Orb => vo::Frontend::Orb,
+    }
+}
+
 /// How much pose history motion blur may reach back over, µs.
 const BLUR_HISTORY_US: u64 = 200_000;
 
@@ -675,6 +686,7 @@ impl CameraInLoop {
         let mut cfg = vo::VoConfig::new(crate::faults::told_camera(&model, &scene.faults, 0.0));
         cfg.body_from_camera = model.body_from_camera;
         cfg.max_features = scene.vo.max_features as usize;
+        cfg.frontend = vo_frontend(scene.vo.frontend);
         // With a rangefinder, claim only metric positions (the flight controller flies on them).
         cfg.require_metric_scale = scene.rangefinder.is_some() && scene.vo.use_rangefinder;
         cfg.seed = seed;

@@ -216,6 +216,7 @@ fn write_outputs(
         "flight_controller": rec.flight_controller,
         "nav": match opts.nav { NavSource::Vo => "vo", NavSource::Truth => "truth" },
         "seed": opts.seed,
+        "vo_frontend": rec.vo_frontend,
         "passed": passed,
         "failures": failures,
         "sim_duration_s": rec.sim_time,

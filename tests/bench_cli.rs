@@ -35,6 +35,8 @@ fn bench_writes_every_figure_with_the_peer_beside_ours() {
         "vo_klt_ms",
         "opencv_seed_ms",
         "vo_klt_ate_m",
+        "vo_orb_ms",
+        "vo_orb_ate_m",
         "opencv_seed_ate_m",
         "physics_steps_per_s",
         "loop_realtime_factor",
@@ -45,10 +47,6 @@ fn bench_writes_every_figure_with_the_peer_beside_ours() {
         assert!(x.is_finite() && x > 0.0, "{k} = {x}");
     }
     assert!(v["adapter"].as_str().is_some_and(|a| !a.is_empty()));
-    assert!(
-        v.get("vo_orb_ms").is_some(),
-        "vo_orb_ms must be listed (null until ORB exists)"
-    );
     assert!(
         text.contains("OpenCV peer") && text.contains("× real time"),
         "{text}"

@@ -58,6 +58,7 @@ fn ate_and_rpe_agree_with_evo_within_a_millimetre() {
         out: out.path().to_path_buf(),
         seed: 0,
         max_frames: None,
+        frontend: Default::default(),
         calib: None,
     })
     .unwrap();

@@ -44,6 +44,7 @@ fn a_vo_run_repeats_byte_for_byte() {
     };
     let m = metrics(&outs[0]);
     assert!(m["vo"]["frames"].as_u64().unwrap() > 60, "{m:#}");
+    assert_eq!(m["vo_frontend"], "klt", "the default frontend");
     assert_eq!(
         m,
         metrics(&outs[1]),
@@ -151,4 +152,34 @@ fn a_vo_gone_blind_mid_flight_lands_safely() {
     assert!(m["collision"].is_null(), "{m:#}");
     let log = std::fs::read_to_string(dir.path().join("run.log")).unwrap();
     assert!(log.contains("Failsafe"), "{log}");
+}
+
+#[test]
+fn vo_frontend_orb_in_a_scene_flies_on_the_orb_frontend() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut t = shortened("office_hover.toml", 2.0);
+    let mut vo = toml::Table::new();
+    vo.insert("frontend".into(), "orb".into());
+    t.insert("vo".into(), vo.into());
+    let scene = write_scene(dir.path(), "hover_orb.toml", &t);
+    let out = dir.path().join("out");
+    let o = vobench(&[
+        "run",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let m: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("metrics.json"))
+            .unwrap_or_else(|e| panic!("no metrics.json ({e}): {}", text(&o))),
+    )
+    .unwrap();
+    // The key comes from the VO's own configuration, so it says what really ran.
+    assert_eq!(m["vo_frontend"], "orb", "{m:#}");
+    assert!(m["vo"]["frames"].as_u64().unwrap() > 60, "{m:#}");
+    let tracked = m["vo"]["tracked_fraction"].as_f64().unwrap();
+    assert!(
+        tracked > 0.5,
+        "ORB tracked only {tracked} of the frames: {m:#}"
+    );
 }

@@ -28,6 +28,7 @@ fn vo_on_kitti_snippet_writes_outputs_and_meets_the_sim3_ate_bound() {
         out: out.path().to_path_buf(),
         seed: 0,
         max_frames: None,
+        frontend: Default::default(),
         calib: None,
     };
     let run = evaluate(&args).unwrap();
@@ -96,6 +97,7 @@ fn vo_rejects_a_directory_that_is_no_sequence() {
         out: d.path().join("out"),
         seed: 0,
         max_frames: None,
+        frontend: Default::default(),
         calib: None,
     };
     let e = format!("{:#}", evaluate(&args).unwrap_err());
@@ -127,6 +129,7 @@ fn vo_on_a_video_of_the_snippet_matches_the_image_directory() {
         out: tmp.path().join("video"),
         seed: 0,
         max_frames: None,
+        frontend: Default::default(),
         calib: None,
     };
     let e = format!("{:#}", evaluate(&base).unwrap_err());
@@ -145,4 +148,32 @@ fn vo_on_a_video_of_the_snippet_matches_the_image_directory() {
     .unwrap();
     assert_eq!(from_video.metrics["layout"], "video");
     assert_eq!(from_video.metrics["vo"], from_dir.metrics["vo"]);
+}
+
+#[test]
+fn vo_frontend_flag_selects_the_frontend_and_metrics_say_which() {
+    let dir = tempfile::tempdir().unwrap();
+    for (flag, want) in [(None, "klt"), (Some("orb"), "orb"), (Some("klt"), "klt")] {
+        let out = dir.path().join(want).join(flag.unwrap_or("default"));
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_vobench"));
+        cmd.arg("vo").arg(kitti_dir()).arg("--out").arg(&out);
+        cmd.args(["--max-frames", "8"]);
+        if let Some(f) = flag {
+            cmd.args(["--frontend", f]);
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap())
+                .unwrap();
+        assert_eq!(m["vo_frontend"], want, "--frontend {flag:?}");
+        assert_eq!(m["vo"]["frames"], 8);
+    }
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vobench"))
+        .arg("vo")
+        .arg(kitti_dir())
+        .args(["--frontend", "sift"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "an unknown frontend must be refused");
 }

@@ -48,6 +48,7 @@ fn args(dir: &Path, out: &Path) -> VoArgs {
         out: out.to_path_buf(),
         seed: 0,
         max_frames: None,
+        frontend: Default::default(),
         calib: None,
     }
 }

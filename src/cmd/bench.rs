@@ -11,7 +11,7 @@ use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 
 use super::render::RenderArgs;
-use super::vo::{VoArgs, evaluate, score};
+use super::vo::{FrontendArg, VoArgs, evaluate, score};
 use crate::closed_loop::{LoopOptions, NavSource};
 use crate::outcome;
 use crate::traj::Trajectory;
@@ -46,16 +46,22 @@ fn python() -> Result<PathBuf> {
     sim::physics::find_python().map_err(|e| anyhow::anyhow!("{e}"))
 }
 
-/// Our VO and the OpenCV peer on one sequence: ms per frame and Sim(3)-aligned ATE for both.
+/// Our VO (KLT and ORB frontends) and the OpenCV peer on one sequence: ms per frame and
+/// Sim(3)-aligned ATE for each.
 fn vo_pair(seq: &Path, work: &Path) -> Result<Value> {
-    let ours = evaluate(&VoArgs {
-        sequence: seq.to_owned(),
-        calib: None,
-        groundtruth: None,
-        out: work.join("ours"),
-        seed: 0,
-        max_frames: None,
-    })?;
+    let ours_with = |frontend: FrontendArg, dir: &str| {
+        evaluate(&VoArgs {
+            sequence: seq.to_owned(),
+            calib: None,
+            groundtruth: None,
+            out: work.join(dir),
+            seed: 0,
+            max_frames: None,
+            frontend,
+        })
+    };
+    let ours = ours_with(FrontendArg::Klt, "ours")?;
+    let orb = ours_with(FrontendArg::Orb, "ours_orb")?;
     let gt = ours
         .groundtruth
         .clone()
@@ -93,6 +99,9 @@ fn vo_pair(seq: &Path, work: &Path) -> Result<Value> {
         "vo_klt_ms": ours_ms,
         "vo_klt_ate_m": ours_ate,
         "vo_klt_tracked_fraction": ours.metrics["vo"]["tracked_fraction"],
+        "vo_orb_ms": orb.metrics["timing"]["vo_ms_per_frame_mean"],
+        "vo_orb_ate_m": orb.metrics["vo"]["ate_sim3_rmse_m"],
+        "vo_orb_tracked_fraction": orb.metrics["vo"]["tracked_fraction"],
         "opencv_seed_ms": peer_ms,
         "opencv_seed_ate_m": peer_score.ate_sim3,
         "speed_ratio": peer_ms / ours_ms,
@@ -146,12 +155,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     for k in [
         "vo_klt_ms",
         "vo_klt_ate_m",
+        "vo_orb_ms",
+        "vo_orb_ate_m",
         "opencv_seed_ms",
         "opencv_seed_ate_m",
     ] {
         m.insert(k.into(), rendered[k].clone());
     }
-    m.insert("vo_orb_ms".into(), Value::Null);
     m.insert("vo_rendered_office_tour".into(), rendered);
     let kitti = args.kitti.clone().unwrap_or_else(|| {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/kitti-snippet")
@@ -245,7 +255,7 @@ fn table(v: &Value) -> String {
         }
         let g = |k: &str| p[k].as_f64().map_or("–".into(), |x| format!("{x:.3}"));
         s += &format!(
-            "VO on {name} ({} frames): ours {} ms/frame, ATE {} m | OpenCV peer {} ms/frame, ATE {} m | speed ×{}, ATE ×{}\n",
+            "VO on {name} ({} frames): ours (KLT) {} ms/frame, ATE {} m | OpenCV peer {} ms/frame, ATE {} m | speed ×{}, ATE ×{}\n",
             p["frames"],
             g("vo_klt_ms"),
             g("vo_klt_ate_m"),
@@ -253,6 +263,12 @@ fn table(v: &Value) -> String {
             g("opencv_seed_ate_m"),
             g("speed_ratio"),
             g("ate_ratio"),
+        );
+        s += &format!(
+            "      ours with ORB: {} ms/frame, ATE {} m, tracked {}\n",
+            g("vo_orb_ms"),
+            g("vo_orb_ate_m"),
+            g("vo_orb_tracked_fraction"),
         );
     }
     s += &format!(

@@ -34,6 +34,28 @@ pub struct VoArgs {
     /// Process at most this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
+    /// The VO's feature frontend.
+    #[arg(long, value_enum, default_value_t = FrontendArg::Klt)]
+    pub frontend: FrontendArg,
+}
+
+/// `--frontend`: the VO's feature frontend (`vo::Frontend`, which knows no clap).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum FrontendArg {
+    /// FAST corners tracked by pyramidal Lucas–Kanade.
+    #[default]
+    Klt,
+    /// ORB: oriented FAST + rotated BRIEF, matched by Hamming distance.
+    Orb,
+}
+
+impl From<FrontendArg> for vo::Frontend {
+    fn from(f: FrontendArg) -> Self {
+        match f {
+            FrontendArg::Klt => vo::Frontend::Klt,
+            FrontendArg::Orb => vo::Frontend::Orb,
+        }
+    }
 }
 
 /// `vobench vo` on the command line: the run, and where to record it for Rerun.
@@ -124,6 +146,7 @@ pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>
     let mut cfg = VoConfig::new(camera);
     cfg.body_from_camera = body_from_camera;
     cfg.seed = args.seed;
+    cfg.frontend = args.frontend.into();
     // Keep about one feature per 1000 px² and 200–400 features in all.
     let area = (camera.width * camera.height) as f64;
     cfg.max_features = ((area / 1000.0) as usize).clamp(200, 400);
@@ -256,6 +279,7 @@ pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>
         "sequence": args.sequence.display().to_string(),
         "layout": layout,
         "seed": args.seed,
+        "vo_frontend": vo.config().frontend.name(),
         "passed": failures.is_empty(),
         "failures": failures,
         "vo": vo_m,

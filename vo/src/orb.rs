@@ -45,6 +45,8 @@ pub struct OrbParams {
     pub first_search_radius_px: f32,
 }
 
+/// Tuned on the KITTI snippet and the synthetic room: a ratio of 0.8 or a first window of
+/// 48 px lost the map on KITTI (a turning, forward-driving car moves features 30–90 px a frame).
 impl Default for OrbParams {
     fn default() -> Self {
         Self {
@@ -397,7 +399,7 @@ pub struct OrbExtractor {
     smooth: GrayImage,
     tmp: Vec<u16>,
     steer: SteeredPattern,
-    /// Pixels that pass FAST's four-compass-point pre-test (one row-sweep pass).
+    /// Pixels that pass [`fast_pretest`] (one row-sweep pass over the frame).
     candidates: Vec<u8>,
     pub keypoints: Keypoints,
     /// Keypoints of extraction cell i are `cell_start[i]..cell_start[i + 1]`.
@@ -420,9 +422,9 @@ impl OrbExtractor {
         }
     }
 
-    /// Extracts the frame's keypoints: in each extraction cell the strongest FAST-9 corner and
-    /// the next one at least 4 px from it, kept if their Shi–Tomasi score passes, each with
-    /// its orientation and rotated-BRIEF descriptor.
+    /// Extracts the frame's keypoints: in each extraction cell up to `per_cell` FAST-9 corners,
+    /// strongest first, each at least 3 px from a stronger one and with a passing Shi–Tomasi
+    /// score, each with its orientation and rotated-BRIEF descriptor.
     pub fn extract(&mut self, img: &GrayImage) {
         smooth5(img, &mut self.tmp, &mut self.smooth);
         self.steer.ensure(img.width);

@@ -1,12 +1,13 @@
-//! The VO pipeline: tracks from the frontend (KLT or ORB, see [`crate::frontend`]) → (initialisation by five-point RANSAC | tracking by P3P-RANSAC
-//! against a small local map) → keyframes with triangulation and a local bundle adjustment over
-//! the last keyframes (`window`) → scale → per-frame estimate.
+//! The VO pipeline: tracks from the frontend (KLT or ORB, see [`crate::frontend`]) →
+//! (initialisation by five-point RANSAC | tracking by P3P-RANSAC against a small local map) →
+//! keyframes with triangulation and a local bundle adjustment over the last keyframes
+//! (`window`) → scale → per-frame estimate.
 //!
-//! The map is the set of live tracks that carry a triangulated point: a landmark lives as long
-//! as KLT keeps its track, which is what a "small local map" is for a front-facing indoor
-//! camera. When the geometry stops supporting a pose (too few or badly spread inliers, no
-//! texture, darkness) the VO says so — quality 0 and inflated covariance — and re-initialises
-//! from the last pose, counting the reset.
+//! The map is the set of live tracks that carry a triangulated point: a landmark lives as long as
+//! the frontend keeps its track, which is what a "small local map" is for a front-facing indoor
+//! camera. When the geometry stops supporting a pose (too few or badly spread inliers, no texture,
+//! darkness) the VO says so — quality 0 and inflated covariance — and re-initialises from the last
+//! pose, counting the reset.
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
