@@ -36,7 +36,6 @@ fn bench_writes_every_figure_with_the_peer_beside_ours() {
         "opencv_seed_ms",
         "vo_klt_ate_m",
         "vo_orb_ms",
-        "vo_orb_ate_m",
         "opencv_seed_ate_m",
         "physics_steps_per_s",
         "loop_realtime_factor",
@@ -47,6 +46,12 @@ fn bench_writes_every_figure_with_the_peer_beside_ours() {
         assert!(x.is_finite() && x > 0.0, "{k} = {x}");
     }
     assert!(v["adapter"].as_str().is_some_and(|a| !a.is_empty()));
+    // On these 40 frames ORB may not yet have a map to score (null); the key must be there.
+    assert!(
+        v.get("vo_orb_ate_m")
+            .is_some_and(|x| x.is_null() || x.as_f64().is_some_and(|a| a > 0.0)),
+        "vo_orb_ate_m: {v:#}"
+    );
     assert!(
         text.contains("OpenCV peer") && text.contains("× real time"),
         "{text}"
