@@ -178,6 +178,13 @@ fn vo_frontend_orb_in_a_scene_flies_on_the_orb_frontend() {
     assert_eq!(m["vo_frontend"], "orb", "{m:#}");
     assert!(m["vo"]["frames"].as_u64().unwrap() > 60, "{m:#}");
     let tracked = m["vo"]["tracked_fraction"].as_f64().unwrap();
+    eprintln!(
+        "ORB in the loop: tracked fraction {tracked}, frames {}",
+        m["vo"]["frames"]
+    );
+    // Measured: 0.62 of 131 frames. This checks that the scene's key selects ORB and that ORB
+    // gives poses in the loop, not that it flies well: on ORB the drone hits the ceiling 3.3 s
+    // after take-off (VO error 0.76 m RMS, NEES ~1250), which ends this run at 4.4 s.
     assert!(
         tracked > 0.5,
         "ORB tracked only {tracked} of the frames: {m:#}"
