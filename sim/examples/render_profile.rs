@@ -1,6 +1,9 @@
 //! Where a frame's time goes: CPU-side submit, the wait for the device, readback.
 //!
 //! `cargo run --release -p sim --example render_profile -- [scene.toml] [frames] [WxH]`
+//!
+//! With `RENDER_DUMP=FILE` the blocking run's gray frames are written there back to back
+//! (raw 8-bit), so two builds' images can be compared pixel by pixel.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -39,9 +42,11 @@ fn main() {
             .unwrap();
     }
     let (mut sub, mut wait) = (0.0, 0.0);
+    marker_start();
     let c0 = cpu_s();
     let t0 = Instant::now();
     let mut sum = 0u64;
+    let mut dump = std::env::var_os("RENDER_DUMP").map(|p| std::fs::File::create(p).unwrap());
     for i in 0..frames {
         let p = pose(&r, i + 4);
         let t = Instant::now();
@@ -50,10 +55,14 @@ fn main() {
         let t1 = Instant::now();
         let f = r.collect().unwrap();
         sum += f.gray.iter().map(|&v| v as u64).sum::<u64>();
+        if let Some(d) = &mut dump {
+            std::io::Write::write_all(d, f.gray).unwrap();
+        }
         let t2 = Instant::now();
         sub += (t1 - t).as_secs_f64();
         wait += (t2 - t1).as_secs_f64();
     }
+    marker_end();
     let n = frames as f64;
     let cpu = (cpu_s() - c0) * 1e3 / n;
     println!(
@@ -79,6 +88,18 @@ fn main() {
         "{size} pipelined: {:.2} ms/frame",
         t0.elapsed().as_secs_f64() * 1e3 / n
     );
+}
+
+/// Bracket the blocking frames, so that instruction counts of just those frames (all threads)
+/// can be had reproducibly: `valgrind --tool=callgrind --dump-before='*marker_start*'
+/// --dump-before='*marker_end*' …` (part 2 of the dump).
+#[inline(never)]
+fn marker_start() {
+    std::hint::black_box(());
+}
+#[inline(never)]
+fn marker_end() {
+    std::hint::black_box(());
 }
 
 /// CPU seconds of this process so far, every thread (lavapipe's rasteriser threads too).

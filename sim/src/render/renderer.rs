@@ -181,6 +181,8 @@ struct Draw {
     count: u32,
     /// The plain colour currently written into this draw's slot, if overridden.
     plain: Option<[f32; 3]>,
+    /// Drawn with the pipelines that take point lights per vertex.
+    vertex_lit: bool,
 }
 
 /// One readback slot: staging buffers and the submission they wait on.
@@ -213,10 +215,24 @@ struct Targets {
     depth_out_tex: Option<wgpu::Texture>,
 }
 
+/// A scene pipeline in two variants: point lights per pixel, and per vertex (for the faces
+/// the mesh cut for it).
+struct Lit {
+    pixel: wgpu::RenderPipeline,
+    vertex: wgpu::RenderPipeline,
+}
+
+impl Lit {
+    /// [per pixel, per vertex], as `Draw::vertex_lit` indexes them.
+    fn both(&self) -> [&wgpu::RenderPipeline; 2] {
+        [&self.pixel, &self.vertex]
+    }
+}
+
 struct Pipelines {
-    direct: wgpu::RenderPipeline,
+    direct: Lit,
     depth_only: wgpu::RenderPipeline,
-    accum: wgpu::RenderPipeline,
+    accum: Lit,
     post: wgpu::RenderPipeline,
 }
 
@@ -382,7 +398,7 @@ impl Renderer {
         let queue = &gpu.queue;
 
         // ---- geometry ----
-        let mesh = Mesh::from_world(world);
+        let mesh = Mesh::lit_by(world);
         if mesh.indices.is_empty() {
             return Err(RenderError::Unsupported("the world has no solids".into()));
         }
@@ -687,26 +703,38 @@ impl Renderer {
         let spots = world.lights.iter().enumerate().fold(0u32, |m, (i, l)| {
             m | (u32::from(matches!(l, scenes::Light::Spot { .. })) << i)
         });
-        let constants = [
-            ("LIGHTS", world.lights.len() as f64),
-            ("SPOTS", spots as f64),
-            ("NOISE", if noise_on { 1.0 } else { 0.0 }),
-        ];
+        // The point lights, summed per vertex on the faces the mesh cut for it.
+        let points = ((1u64 << world.lights.len()) - 1) as u32 & !spots;
+        let constants = |vertex_lights: u32| {
+            [
+                ("LIGHTS", world.lights.len() as f64),
+                ("SPOTS", spots as f64),
+                ("NOISE", if noise_on { 1.0 } else { 0.0 }),
+                ("VERTEX_LIGHTS", vertex_lights as f64),
+            ]
+        };
+        let pixel_constants = constants(0);
         let fs_options = wgpu::PipelineCompilationOptions {
-            constants: &constants,
+            constants: &pixel_constants,
             ..Default::default()
         };
         let scene_pipeline = |label,
                               fs: &str,
                               targets: &[Option<wgpu::ColorTargetState>],
-                              depth: (bool, wgpu::CompareFunction)| {
+                              depth: (bool, wgpu::CompareFunction),
+                              vertex_lights: u32| {
+            let constants = constants(vertex_lights);
+            let options = wgpu::PipelineCompilationOptions {
+                constants: &constants,
+                ..Default::default()
+            };
             dev.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(&scene_layout),
                 vertex: wgpu::VertexState {
                     module: &module,
                     entry_point: Some("vs_main"),
-                    compilation_options: Default::default(),
+                    compilation_options: options.clone(),
                     buffers: &[Some(vertex_layout.clone())],
                 },
                 primitive: wgpu::PrimitiveState {
@@ -726,7 +754,7 @@ impl Renderer {
                 fragment: Some(wgpu::FragmentState {
                     module: &module,
                     entry_point: Some(fs),
-                    compilation_options: fs_options.clone(),
+                    compilation_options: options,
                     targets,
                 }),
                 multiview_mask: None,
@@ -734,7 +762,17 @@ impl Renderer {
             })
         };
         use wgpu::CompareFunction as Cmp;
-        let direct = scene_pipeline(
+        // Both variants, unless there is no point light (then they are the same).
+        let lit = |label, fs, targets, depth| {
+            let pixel = scene_pipeline(label, fs, targets, depth, 0);
+            let vertex = if points == 0 {
+                pixel.clone()
+            } else {
+                scene_pipeline(label, fs, targets, depth, points)
+            };
+            Lit { pixel, vertex }
+        };
+        let direct = lit(
             "direct",
             if aux { "fs_gray_aux" } else { "fs_gray" },
             out_targets,
@@ -752,8 +790,9 @@ impl Renderer {
             "fs_depth_only",
             &masked,
             (true, Cmp::Less),
+            0,
         );
-        let accum = scene_pipeline(
+        let accum = lit(
             "accumulate",
             "fs_accum",
             &accum_targets,
@@ -816,6 +855,7 @@ impl Renderer {
                 first: g.first_index,
                 count: g.index_count,
                 plain: None,
+                vertex_lit: g.vertex_lit,
             })
             .collect();
 
@@ -953,7 +993,7 @@ impl Renderer {
                 depth_stencil_attachment: Some(self.depth_attachment()),
                 ..Default::default()
             });
-            self.draw_scene(&mut pass, &self.pipelines.direct, 0);
+            self.draw_scene(&mut pass, self.pipelines.direct.both(), 0);
         } else {
             for i in 0..n {
                 let load = if i == 0 {
@@ -975,8 +1015,9 @@ impl Renderer {
                     depth_stencil_attachment: Some(self.depth_attachment()),
                     ..Default::default()
                 });
-                self.draw_scene(&mut pass, &self.pipelines.depth_only, i);
-                self.draw_scene(&mut pass, &self.pipelines.accum, i);
+                let depth_only = &self.pipelines.depth_only;
+                self.draw_scene(&mut pass, [depth_only, depth_only], i);
+                self.draw_scene(&mut pass, self.pipelines.accum.both(), i);
             }
             let (colors, n_out) = self.out_attachments();
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -1127,15 +1168,19 @@ impl Renderer {
     fn draw_scene(
         &self,
         pass: &mut wgpu::RenderPass<'_>,
-        pipeline: &wgpu::RenderPipeline,
+        pipelines: [&wgpu::RenderPipeline; 2],
         view: usize,
     ) {
-        pass.set_pipeline(pipeline);
+        let mut current = None;
         pass.set_bind_group(0, &self.frame_bg, &[]);
         pass.set_bind_group(3, &self.view_bg, &[(view as u64 * SLOT) as u32]);
         pass.set_vertex_buffer(0, self.vertex_buf.slice(..));
         pass.set_index_buffer(self.index_buf.slice(..), wgpu::IndexFormat::Uint32);
         for (i, d) in self.draws.iter().enumerate() {
+            if current != Some(d.vertex_lit) {
+                pass.set_pipeline(pipelines[usize::from(d.vertex_lit)]);
+                current = Some(d.vertex_lit);
+            }
             let bg = if d.plain.is_some() {
                 &self.white_bg
             } else {

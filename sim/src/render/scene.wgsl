@@ -16,6 +16,9 @@ const MAX_LIGHTS: u32 = 16u;
 override LIGHTS: u32 = 0u;
 // Bit k set: light k is a spot (only spots pay for the cone).
 override SPOTS: u32 = 0u;
+// Bit k set: light k is summed per vertex (the point lights, in the pipelines that draw the
+// faces the mesh cut for it); the others per pixel.
+override VERTEX_LIGHTS: u32 = 0u;
 override NOISE: bool = false;
 
 struct Light {
@@ -62,6 +65,7 @@ struct VsOut {
     @location(1) normal: vec3f,
     @location(2) uv: vec2f,
     @location(3) depth: f32,
+    @location(4) lit: vec3f,          // irradiance of the per-vertex lights
 };
 
 @vertex
@@ -73,6 +77,7 @@ fn vs_main(v: VsIn) -> VsOut {
     o.normal = v.normal;
     o.uv = v.uv * draw.inv_period.xy;
     o.depth = (view.view * p).z;
+    o.lit = vertex_light(v.normal, v.pos);
     return o;
 }
 
@@ -94,28 +99,53 @@ fn light(l: Light, n: vec3f, p: vec3f, spot: bool) -> vec3f {
     return l.color.rgb * a;
 }
 
+// Irradiance of the per-vertex lights (point lights only) at a vertex, interpolated over
+// the face: the mesh cuts those faces finely enough that this stays within a gray level.
+fn vertex_light(n: vec3f, p: vec3f) -> vec3f {
+    var e = vec3f(0.0);
+    if LIGHTS > 0u && (VERTEX_LIGHTS & 1u) != 0u { e += light(frame.lights[0], n, p, false); }
+    if LIGHTS > 1u && (VERTEX_LIGHTS & 2u) != 0u { e += light(frame.lights[1], n, p, false); }
+    if LIGHTS > 2u && (VERTEX_LIGHTS & 4u) != 0u { e += light(frame.lights[2], n, p, false); }
+    if LIGHTS > 3u && (VERTEX_LIGHTS & 8u) != 0u { e += light(frame.lights[3], n, p, false); }
+    if LIGHTS > 4u && (VERTEX_LIGHTS & 16u) != 0u { e += light(frame.lights[4], n, p, false); }
+    if LIGHTS > 5u && (VERTEX_LIGHTS & 32u) != 0u { e += light(frame.lights[5], n, p, false); }
+    if LIGHTS > 6u && (VERTEX_LIGHTS & 64u) != 0u { e += light(frame.lights[6], n, p, false); }
+    if LIGHTS > 7u && (VERTEX_LIGHTS & 128u) != 0u { e += light(frame.lights[7], n, p, false); }
+    if LIGHTS > 8u && (VERTEX_LIGHTS & 256u) != 0u { e += light(frame.lights[8], n, p, false); }
+    if LIGHTS > 9u && (VERTEX_LIGHTS & 512u) != 0u { e += light(frame.lights[9], n, p, false); }
+    if LIGHTS > 10u && (VERTEX_LIGHTS & 1024u) != 0u { e += light(frame.lights[10], n, p, false); }
+    if LIGHTS > 11u && (VERTEX_LIGHTS & 2048u) != 0u { e += light(frame.lights[11], n, p, false); }
+    if LIGHTS > 12u && (VERTEX_LIGHTS & 4096u) != 0u { e += light(frame.lights[12], n, p, false); }
+    if LIGHTS > 13u && (VERTEX_LIGHTS & 8192u) != 0u { e += light(frame.lights[13], n, p, false); }
+    if LIGHTS > 14u && (VERTEX_LIGHTS & 16384u) != 0u { e += light(frame.lights[14], n, p, false); }
+    if LIGHTS > 15u && (VERTEX_LIGHTS & 32768u) != 0u { e += light(frame.lights[15], n, p, false); }
+    return e;
+}
+
 // Linear radiance of a surface point (albedo × irradiance). Unrolled by hand with constant
-// indices: LIGHTS and SPOTS are pipeline constants, so the unused lines fold away.
+// indices: LIGHTS, SPOTS and VERTEX_LIGHTS are pipeline constants, so the unused lines fold
+// away.
 fn shade(i: VsOut) -> vec3f {
     let n = normalize(i.normal);
     let p = i.world;
     var e = frame.ambient.rgb;
-    if LIGHTS > 0u { e += light(frame.lights[0], n, p, (SPOTS & 1u) != 0u); }
-    if LIGHTS > 1u { e += light(frame.lights[1], n, p, (SPOTS & 2u) != 0u); }
-    if LIGHTS > 2u { e += light(frame.lights[2], n, p, (SPOTS & 4u) != 0u); }
-    if LIGHTS > 3u { e += light(frame.lights[3], n, p, (SPOTS & 8u) != 0u); }
-    if LIGHTS > 4u { e += light(frame.lights[4], n, p, (SPOTS & 16u) != 0u); }
-    if LIGHTS > 5u { e += light(frame.lights[5], n, p, (SPOTS & 32u) != 0u); }
-    if LIGHTS > 6u { e += light(frame.lights[6], n, p, (SPOTS & 64u) != 0u); }
-    if LIGHTS > 7u { e += light(frame.lights[7], n, p, (SPOTS & 128u) != 0u); }
-    if LIGHTS > 8u { e += light(frame.lights[8], n, p, (SPOTS & 256u) != 0u); }
-    if LIGHTS > 9u { e += light(frame.lights[9], n, p, (SPOTS & 512u) != 0u); }
-    if LIGHTS > 10u { e += light(frame.lights[10], n, p, (SPOTS & 1024u) != 0u); }
-    if LIGHTS > 11u { e += light(frame.lights[11], n, p, (SPOTS & 2048u) != 0u); }
-    if LIGHTS > 12u { e += light(frame.lights[12], n, p, (SPOTS & 4096u) != 0u); }
-    if LIGHTS > 13u { e += light(frame.lights[13], n, p, (SPOTS & 8192u) != 0u); }
-    if LIGHTS > 14u { e += light(frame.lights[14], n, p, (SPOTS & 16384u) != 0u); }
-    if LIGHTS > 15u { e += light(frame.lights[15], n, p, (SPOTS & 32768u) != 0u); }
+    if VERTEX_LIGHTS != 0u { e += i.lit; }
+    if LIGHTS > 0u && (VERTEX_LIGHTS & 1u) == 0u { e += light(frame.lights[0], n, p, (SPOTS & 1u) != 0u); }
+    if LIGHTS > 1u && (VERTEX_LIGHTS & 2u) == 0u { e += light(frame.lights[1], n, p, (SPOTS & 2u) != 0u); }
+    if LIGHTS > 2u && (VERTEX_LIGHTS & 4u) == 0u { e += light(frame.lights[2], n, p, (SPOTS & 4u) != 0u); }
+    if LIGHTS > 3u && (VERTEX_LIGHTS & 8u) == 0u { e += light(frame.lights[3], n, p, (SPOTS & 8u) != 0u); }
+    if LIGHTS > 4u && (VERTEX_LIGHTS & 16u) == 0u { e += light(frame.lights[4], n, p, (SPOTS & 16u) != 0u); }
+    if LIGHTS > 5u && (VERTEX_LIGHTS & 32u) == 0u { e += light(frame.lights[5], n, p, (SPOTS & 32u) != 0u); }
+    if LIGHTS > 6u && (VERTEX_LIGHTS & 64u) == 0u { e += light(frame.lights[6], n, p, (SPOTS & 64u) != 0u); }
+    if LIGHTS > 7u && (VERTEX_LIGHTS & 128u) == 0u { e += light(frame.lights[7], n, p, (SPOTS & 128u) != 0u); }
+    if LIGHTS > 8u && (VERTEX_LIGHTS & 256u) == 0u { e += light(frame.lights[8], n, p, (SPOTS & 256u) != 0u); }
+    if LIGHTS > 9u && (VERTEX_LIGHTS & 512u) == 0u { e += light(frame.lights[9], n, p, (SPOTS & 512u) != 0u); }
+    if LIGHTS > 10u && (VERTEX_LIGHTS & 1024u) == 0u { e += light(frame.lights[10], n, p, (SPOTS & 1024u) != 0u); }
+    if LIGHTS > 11u && (VERTEX_LIGHTS & 2048u) == 0u { e += light(frame.lights[11], n, p, (SPOTS & 2048u) != 0u); }
+    if LIGHTS > 12u && (VERTEX_LIGHTS & 4096u) == 0u { e += light(frame.lights[12], n, p, (SPOTS & 4096u) != 0u); }
+    if LIGHTS > 13u && (VERTEX_LIGHTS & 8192u) == 0u { e += light(frame.lights[13], n, p, (SPOTS & 8192u) != 0u); }
+    if LIGHTS > 14u && (VERTEX_LIGHTS & 16384u) == 0u { e += light(frame.lights[14], n, p, (SPOTS & 16384u) != 0u); }
+    if LIGHTS > 15u && (VERTEX_LIGHTS & 32768u) == 0u { e += light(frame.lights[15], n, p, (SPOTS & 32768u) != 0u); }
     let albedo = textureSample(albedo_tex, tex_sampler, i.uv).rgb * draw.tint.rgb;
     return albedo * e;
 }
