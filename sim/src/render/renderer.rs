@@ -10,6 +10,9 @@
 //!   through the Brown–Conrady model (per output pixel: undistort, look up) and applies the
 //!   sensor.
 //!
+//! Each shading pipeline comes in two variants: point lights per pixel, and per vertex for
+//! the faces [`Mesh::lit_by`] cut for it (per-pixel lighting was ~30 % of a lavapipe frame).
+//!
 //! Noise is computed on the GPU from an integer hash of (pixel, scene seed, frame index):
 //! seeded and byte-identical on rerender, and it costs nothing extra on the CPU.
 
