@@ -467,6 +467,20 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             }
             record_telemetry(rec, ev, t);
         }
+        // Landed is landed, whoever flew it down: a failsafe landing that disarmed on the
+        // ground before the mission's own land step counts (the land step's touchdown above
+        // is the other way).
+        if rec.landed_at.is_none()
+            && rec.armed_ever
+            && !fc_armed
+            && pose.translation.vector.z < 0.05
+        {
+            rec.landed_at = Some(t);
+            rec.events.push((
+                t,
+                "landed (the flight controller disarmed on the ground)".into(),
+            ));
+        }
 
         // The run ends at its duration, a second after landing, a second after a crash (what
         // follows a crash measures nothing a user needs), or on Ctrl-C. The stand-in is told

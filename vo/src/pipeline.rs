@@ -273,8 +273,11 @@ const HEIGHT_WINDOW: usize = 30;
 /// Relative scale doubt added per keyframe since the scale was last fitted: new points are
 /// triangulated from the current, slightly off, map, so its scale wanders.
 const SCALE_DRIFT_PER_KEYFRAME: f64 = 0.005;
-/// Frames after a map is made during which a better scale re-places its whole displacement.
-const REPLACE_FRAMES: usize = 15;
+/// Frames after a map is made during which a better scale re-places its whole displacement:
+/// as long as the height fit's window still reaches back to the map's reference frame, the fit
+/// describes all of that displacement (a take-off climb of a metre, placed with the first
+/// rough fit and frozen, kept its few percent of scale error as a standing offset).
+const REPLACE_FRAMES: usize = HEIGHT_WINDOW;
 /// Least relative doubt of a scale from the floor points under the camera.
 const FLOOR_SCALE_MIN_REL: f64 = 0.1;
 const LOST_ROT_VAR: f64 = 1.0;
@@ -317,6 +320,10 @@ pub struct Vo {
     prev_internal_body: Vector3<f64>,
     prev_out_pos: Vector3<f64>,
     path_since_init: f64,
+    /// What the scale's doubt can have put into the position since the map was made, m: each
+    /// step times the scale's relative 1σ at the time, summed (the steps share their error,
+    /// so it adds up, and a tour that comes back home has not undone it).
+    scale_doubt_m: f64,
     rot_var: f64,
     lm_at_kf: usize,
     /// This frame's rangefinder reading, metres.
@@ -386,6 +393,7 @@ impl Vo {
             prev_internal_body: Vector3::zeros(),
             prev_out_pos: Vector3::zeros(),
             path_since_init: 0.0,
+            scale_doubt_m: 0.0,
             rot_var: 0.0,
             lm_at_kf: 0,
             cur_range: None,
@@ -867,6 +875,7 @@ impl Vo {
         self.initialised_once = true;
         self.scale.clear();
         self.path_since_init = 0.0;
+        self.scale_doubt_m = 0.0;
         // A new map has new units: fit its scale afresh, starting from the reference frame.
         self.heights.clear();
         self.scale_fit = None;
@@ -1218,16 +1227,20 @@ impl Vo {
         // A velocity needs this frame's and the previous frame's positions, both claimed.
         let velocity_ok = tracking && self.prev_claimed;
         self.prev_claimed = tracking;
+        let scale_rel = scale.map(|(_, rel)| rel).unwrap_or(0.0);
         if let (true, Some(s)) = (tracking, s) {
             if self.placed_in_map {
                 let step = s * (p_int - self.prev_internal_body);
                 self.out_pos += step;
                 self.path_since_init += step.norm();
+                self.scale_doubt_m += scale_rel * step.norm();
             } else {
                 let placed = self.out_at_init + s * (p_int - self.int_at_init);
                 self.path_since_init += (placed - self.out_pos).norm();
                 self.out_pos = placed;
                 self.placed_in_map = true;
+                // Re-placed whole with this scale: its doubt covers all of it.
+                self.scale_doubt_m = scale_rel * self.path_since_init;
             }
         }
         let s = s.unwrap_or(1.0);
@@ -1239,8 +1252,7 @@ impl Vo {
         };
         self.prev_out_pos = self.out_pos;
         let info = if tracking { info } else { None };
-        let scale_rel = scale.map(|(_, rel)| rel).unwrap_or(0.0);
-        let scale_doubt = scale_rel * (self.out_pos - self.out_at_init).norm();
+        let scale_doubt = self.scale_doubt_m;
 
         let num_tracks = self.tracks.len();
         let num_landmarks = self.tracks.iter().filter(|t| t.landmark.is_some()).count();
