@@ -155,7 +155,7 @@ fn a_vo_gone_blind_mid_flight_lands_safely() {
 }
 
 #[test]
-fn vo_frontend_orb_in_a_scene_flies_on_the_orb_frontend() {
+fn vo_frontend_orb_in_a_scene_runs_orb_and_ends_safely() {
     let dir = tempfile::tempdir().unwrap();
     let mut t = shortened("office_hover.toml", 2.0);
     let mut vo = toml::Table::new();
@@ -182,11 +182,15 @@ fn vo_frontend_orb_in_a_scene_flies_on_the_orb_frontend() {
         "ORB in the loop: tracked fraction {tracked}, frames {}",
         m["vo"]["frames"]
     );
-    // Measured: 0.62 of 131 frames. This checks that the scene's key selects ORB and that ORB
-    // gives poses in the loop, not that it flies well: on ORB the drone hits the ceiling 3.3 s
-    // after take-off (VO error 0.76 m RMS, NEES ~1250), which ends this run at 4.4 s.
+    // This checks that the scene's key selects ORB and that ORB's outcome in the loop is a
+    // safe one, not that it flies well. Measured: on the parked drone ORB's tracks do not
+    // survive the 5 frames a "not moved" claim needs (its track count falls below the reference
+    // minimum and the reference is retaken every few frames), so it claims nothing, the flight controller refuses to arm, and
+    // nothing is hit. (Before the still claim needed a 5-frame-old reference, ORB claimed
+    // stillness over tracks a frame old, took off and hit the ceiling 3.3 s later.)
+    assert!(m["collision"].is_null(), "ORB flew into something: {m:#}");
     assert!(
-        tracked > 0.5,
-        "ORB tracked only {tracked} of the frames: {m:#}"
+        tracked == 0.0 || m["vo"]["within_3sigma_fraction"].as_f64().unwrap() > 0.9,
+        "ORB claimed poses its covariance does not cover: {m:#}"
     );
 }

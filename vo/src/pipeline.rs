@@ -267,6 +267,8 @@ const STILL_POS_VAR: f64 = 4e-4;
 const STILL_ROT_VAR: f64 = 7.6e-5;
 /// Quality claimed while still: usable, but below any tracked pose's.
 const STILL_QUALITY: u8 = 30;
+/// Frames the initialisation reference must have been held before "not moved" is claimed.
+const STILL_MIN_REF_FRAMES: u32 = 5;
 const LOST_POS_VAR: f64 = 1.0e4;
 /// Frames of (map height, rangefinder height) pairs in the scale fit.
 const HEIGHT_WINDOW: usize = 30;
@@ -353,6 +355,8 @@ pub struct Vo {
     gyro_since_kf: GyroSince,
     /// The last gyro rate of the previous frame's IMU batch (holds until the next sample).
     held_gyro: Option<[f64; 3]>,
+    /// Frames since the initialisation reference was (re)taken.
+    frames_since_ref: u32,
     window: KeyframeWindow,
 }
 
@@ -412,6 +416,7 @@ impl Vo {
             gyro_since_ref: GyroSince::default(),
             gyro_since_kf: GyroSince::default(),
             held_gyro: None,
+            frames_since_ref: STILL_MIN_REF_FRAMES,
             window: KeyframeWindow::new(cfg.local_ba_keyframes),
             cfg,
         })
@@ -478,6 +483,7 @@ impl Vo {
         }
 
         self.cur.build(&f.image);
+        self.frames_since_ref = self.frames_since_ref.saturating_add(1);
         self.features.begin_frame(&self.cur);
         let held_before = self.held_gyro;
         if let Some(s) = f.imu.last() {
@@ -571,7 +577,13 @@ impl Vo {
     /// within a fraction of a pixel of where they were (median over at least twice the
     /// inlier minimum, spread over the image).
     fn stationary_before_init(&self) -> bool {
-        if self.initialised_once || self.frozen_frames > 0 || !self.has_prev {
+        // Features born a frame ago have not had time to move, whatever the camera does: the
+        // reference must be old enough for stillness to mean something.
+        if self.initialised_once
+            || self.frozen_frames > 0
+            || !self.has_prev
+            || self.frames_since_ref < STILL_MIN_REF_FRAMES
+        {
             return false;
         }
         let mut angles: Vec<f64> = self
@@ -713,6 +725,10 @@ impl Vo {
         }
         self.init_ref_pose = self.pose;
         self.init_ref_range = self.cur_range;
+        // The first frame's reference is as old as the picture: nothing has moved yet.
+        if self.has_prev {
+            self.frames_since_ref = 0;
+        }
         self.gyro_since_ref.restart();
     }
 

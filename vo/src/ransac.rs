@@ -46,6 +46,28 @@ pub struct RelativePose {
     pub num_in_front: usize,
 }
 
+/// MSAC cost of an essential matrix (Sampson distances, each capped at `th2`) and its inlier
+/// count.
+fn msac_score(
+    e: &Matrix3<f64>,
+    x1: &[Vector3<f64>],
+    x2: &[Vector3<f64>],
+    th2: f64,
+) -> (f64, usize) {
+    let mut cost = 0.0;
+    let mut inl = 0;
+    for (p, q) in x1.iter().zip(x2) {
+        let d = sampson(e, p, q);
+        if d < th2 {
+            inl += 1;
+            cost += d;
+        } else {
+            cost += th2;
+        }
+    }
+    (cost, inl)
+}
+
 /// Five-point RANSAC on normalised points (z = 1), MSAC scoring on Sampson distance, then pose
 /// recovery by cheirality over the inliers. `threshold` is in normalised units.
 pub fn essential_ransac(
@@ -75,17 +97,7 @@ pub fn essential_ransac(
         sols.clear();
         five_point(&a, &b, &mut sols);
         for e in &sols {
-            let mut cost = 0.0;
-            let mut inl = 0;
-            for (p, q) in x1.iter().zip(x2) {
-                let d = sampson(e, p, q);
-                if d < th2 {
-                    inl += 1;
-                    cost += d;
-                } else {
-                    cost += th2;
-                }
-            }
+            let (cost, inl) = msac_score(e, x1, x2, th2);
             if best.as_ref().is_none_or(|(c, _)| cost < *c) {
                 best = Some((cost, *e));
                 best_inl = inl;
@@ -160,20 +172,6 @@ pub fn translation_ransac(
         .map(|(a, b)| (rotation * a).cross(b))
         .collect();
     let essential = |t: &Vector3<f64>| t.cross_matrix() * rotation;
-    let score = |e: &Matrix3<f64>| {
-        let mut cost = 0.0;
-        let mut inl = 0;
-        for (p, q) in x1.iter().zip(x2) {
-            let d = sampson(e, p, q);
-            if d < th2 {
-                inl += 1;
-                cost += d;
-            } else {
-                cost += th2;
-            }
-        }
-        (cost, inl)
-    };
     let mut idx = [0usize; 2];
     let mut best: Option<(f64, Vector3<f64>)> = None;
     let mut iters = max_iters;
@@ -187,7 +185,7 @@ pub fn translation_ransac(
             continue;
         }
         let t = t / norm;
-        let (cost, inl) = score(&essential(&t));
+        let (cost, inl) = msac_score(&essential(&t), x1, x2, th2);
         if best.as_ref().is_none_or(|(c, _)| cost < *c) {
             best = Some((cost, t));
             iters = adaptive_iterations(inl as f64 / n as f64, 2, confidence, max_iters).max(it);

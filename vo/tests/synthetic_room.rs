@@ -263,3 +263,36 @@ fn a_map_that_disagrees_with_the_gyro_is_never_claimed() {
         }
     }
 }
+
+/// "Not moved" is claimed only over a reference old enough to show motion: after the
+/// features are lost (a blank frame) and re-detected, a camera creeping sideways by a tenth of
+/// a pixel per frame looks still one frame later, and would be claimed parked while it drifts.
+#[test]
+fn a_creeping_camera_is_not_claimed_still_after_its_features_are_reborn() {
+    let mut vo = Vo::new(VoConfig::new(camera())).unwrap();
+    let at =
+        |x: f64| Isometry3::from_parts(Translation3::new(x, 0.0, 0.0), UnitQuaternion::identity());
+    let mut claimed_parked = 0;
+    for i in 0..4 {
+        // Parked (a micrometre apart: identical frames would read as a frozen camera).
+        let e = step(&mut vo, i, &render(&at(1e-6 * i as f64), false), None);
+        claimed_parked += usize::from(e.quality > 0);
+    }
+    assert!(claimed_parked > 0, "a parked camera is claimed still");
+    step(&mut vo, 4, &render(&at(0.0), true), None);
+    for i in 5..25 {
+        // 1.2 mm a frame at ~3 m: ~0.1 px of flow per frame.
+        let e = step(
+            &mut vo,
+            i,
+            &render(&at(0.0012 * (i - 5) as f64), false),
+            None,
+        );
+        assert!(
+            e.quality == 0 || e.state == TrackingState::Tracking,
+            "frame {i}: claimed still while creeping ({:?}, quality {})",
+            e.state,
+            e.quality
+        );
+    }
+}
