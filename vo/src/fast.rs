@@ -86,8 +86,9 @@ pub fn fast9_score(img: &GrayImage, x: usize, y: usize, t: u8) -> Option<u32> {
     (has_run9(bright) || has_run9(dark)).then_some(score)
 }
 
+/// Whether a 16-bit circle mask holds 9 contiguous set bits (wrapping round).
 #[inline]
-fn has_run9(m: u32) -> bool {
+pub(crate) fn has_run9(m: u32) -> bool {
     let mut r = m | (m << 16);
     for _ in 0..8 {
         r &= r >> 1;

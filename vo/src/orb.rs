@@ -9,7 +9,7 @@
 // Index loops over fixed-size tables read clearer than zipped iterators here.
 #![allow(clippy::needless_range_loop)]
 
-use crate::fast::{Grid, shi_tomasi};
+use crate::fast::{Grid, has_run9, shi_tomasi};
 use crate::image::GrayImage;
 
 /// A 256-bit rotated-BRIEF descriptor.
@@ -343,15 +343,6 @@ fn fast9(img: &GrayImage, off: &[usize; 16], x: usize, y: usize, t: u8) -> Optio
         score = score.wrapping_add(v[k].abs_diff(c).saturating_sub(t) as u32);
     }
     (has_run9(bright) || has_run9(dark)).then_some(score)
-}
-
-#[inline]
-fn has_run9(m: u32) -> bool {
-    let mut r = m | (m << 16);
-    for _ in 0..8 {
-        r &= r >> 1;
-    }
-    r & 0xffff != 0
 }
 
 /// One frame's keypoints, in extraction-cell order (structure of arrays).
@@ -722,13 +713,7 @@ mod tests {
         let b = image(w, h, |x, y| tex(x - sx, y - sy));
         let mut orb = OrbExtractor::new(OrbParams::default());
         orb.extract(&a);
-        let queries: Vec<TrackQuery> = (0..orb.keypoints.len())
-            .map(|k| TrackQuery {
-                guess: orb.keypoints.px[k],
-                desc: orb.keypoints.desc[k],
-                fresh: false,
-            })
-            .collect();
+        let queries = queries_at(&orb.keypoints, false);
         let from = orb.keypoints.px.clone();
         orb.extract(&b);
         let mut m = Vec::new();
@@ -760,6 +745,17 @@ mod tests {
         );
     }
 
+    /// One track query per keypoint, guessed where the keypoint is.
+    fn queries_at(k: &Keypoints, fresh: bool) -> Vec<TrackQuery> {
+        (0..k.len())
+            .map(|i| TrackQuery {
+                guess: k.px[i],
+                desc: k.desc[i],
+                fresh,
+            })
+            .collect()
+    }
+
     #[test]
     fn same_input_gives_identical_output() {
         let (w, h) = (200, 160);
@@ -769,13 +765,7 @@ mod tests {
         let run = || {
             let mut orb = OrbExtractor::new(OrbParams::default());
             orb.extract(&a);
-            let q: Vec<TrackQuery> = (0..orb.keypoints.len())
-                .map(|k| TrackQuery {
-                    guess: orb.keypoints.px[k],
-                    desc: orb.keypoints.desc[k],
-                    fresh: true,
-                })
-                .collect();
+            let q = queries_at(&orb.keypoints, true);
             orb.extract(&b);
             let mut m = Vec::new();
             orb.match_tracks(&q, &mut m);

@@ -23,7 +23,7 @@ use crate::klt::KltParams;
 use crate::orb::{Descriptor, OrbParams, TrackQuery};
 use crate::pnp::{PoseCw, RotationPrior, pnp_ransac_with_prior};
 use crate::pyramid::Pyramid;
-use crate::ransac::{essential_ransac, rotation_ransac, translation_ransac};
+use crate::ransac::{RelativePose, essential_ransac, rotation_ransac, translation_ransac};
 use crate::scale::{HeightScale, ScaleEstimator, scale_sample};
 use crate::triangulate::{parallax, reprojection_error2, triangulate};
 use crate::window::KeyframeWindow;
@@ -790,13 +790,14 @@ impl Vo {
         // solver), the gyro's rotation is taken and only the translation solved for. Where
         // they agree, the image's rotation is the finer one (no bias, no time offset).
         let five = essential_ransac(&x1, &x2, ang_th, 0.999, 300, &mut self.rng);
+        let departs = |rp: &RelativePose| {
+            let vision = Rotation3::from_matrix_unchecked(rp.rotation);
+            self.gyro_since_ref
+                .departure(&vision)
+                .is_some_and(|d| d > INIT_GYRO_AGREE_RAD)
+        };
         let solved = match gyro {
-            Some(g)
-                if five.as_ref().is_none_or(|rp| {
-                    (Rotation3::from_matrix_unchecked(rp.rotation) * g.inverse()).angle()
-                        > INIT_GYRO_AGREE_RAD
-                }) =>
-            {
+            Some(g) if five.as_ref().is_none_or(departs) => {
                 translation_ransac(&x1, &x2, g.matrix(), ang_th, 0.999, 100, &mut self.rng)
             }
             _ => five,
@@ -1419,9 +1420,13 @@ impl GyroSince {
     /// Whether a rotation cam_now ← cam_then from vision is within the gyro's tolerance of the
     /// gyro's own (true where there is no gyro to compare with).
     fn agrees(&self, vision: &Rotation3<f64>) -> bool {
-        let Some(g) = self.r else { return true };
         let tol = GYRO_AGREE_RAD + GYRO_BIAS_RAD_S * self.elapsed_s;
-        (vision * g.inverse()).angle() <= tol
+        self.departure(vision).is_none_or(|d| d <= tol)
+    }
+
+    /// The angle between a rotation from vision and the gyro's, rad (`None` without a gyro).
+    fn departure(&self, vision: &Rotation3<f64>) -> Option<f64> {
+        self.r.map(|g| (vision * g.inverse()).angle())
     }
 }
 

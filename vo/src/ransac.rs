@@ -68,6 +68,39 @@ fn msac_score(
     (cost, inl)
 }
 
+/// Which correspondences an essential matrix explains (Sampson distance below `th2`).
+fn inlier_mask(e: &Matrix3<f64>, x1: &[Vector3<f64>], x2: &[Vector3<f64>], th2: f64) -> Vec<bool> {
+    x1.iter()
+        .zip(x2)
+        .map(|(p, q)| sampson(e, p, q) < th2)
+        .collect()
+}
+
+/// Cheirality: how many of the masked correspondences triangulate in front of both cameras
+/// for `x2 = R x1 + t`.
+fn count_in_front(
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+    x1: &[Vector3<f64>],
+    x2: &[Vector3<f64>],
+    mask: &[bool],
+) -> usize {
+    (0..x1.len())
+        .filter(|&i| mask[i])
+        .filter(|&i| {
+            triangulate(
+                &Matrix3::identity(),
+                &Vector3::zeros(),
+                r,
+                t,
+                &x1[i],
+                &x2[i],
+            )
+            .is_some_and(|p| p.z > 0.0 && (r * p + t).z > 0.0)
+        })
+        .count()
+}
+
 /// Five-point RANSAC on normalised points (z = 1), MSAC scoring on Sampson distance, then pose
 /// recovery by cheirality over the inliers. `threshold` is in normalised units.
 pub fn essential_ransac(
@@ -107,31 +140,11 @@ pub fn essential_ransac(
         }
     }
     let (_, e) = best?;
-    let inliers: Vec<bool> = x1
-        .iter()
-        .zip(x2)
-        .map(|(p, q)| sampson(&e, p, q) < th2)
-        .collect();
+    let inliers = inlier_mask(&e, x1, x2, th2);
     debug_assert_eq!(inliers.iter().filter(|b| **b).count(), best_inl);
     let mut choice: Option<(usize, Matrix3<f64>, Vector3<f64>)> = None;
     for (r, t) in decompose(&e)? {
-        let mut front = 0;
-        for i in 0..n {
-            if !inliers[i] {
-                continue;
-            }
-            let p = triangulate(
-                &Matrix3::identity(),
-                &Vector3::zeros(),
-                &r,
-                &t,
-                &x1[i],
-                &x2[i],
-            );
-            if p.is_some_and(|p| p.z > 0.0 && (r * p + t).z > 0.0) {
-                front += 1;
-            }
-        }
+        let front = count_in_front(&r, &t, x1, x2, &inliers);
         if choice.as_ref().is_none_or(|c| front > c.0) {
             choice = Some((front, r, t));
         }
@@ -192,13 +205,7 @@ pub fn translation_ransac(
         }
     }
     let (_, t0) = best?;
-    let inliers_of = |t: &Vector3<f64>| -> Vec<bool> {
-        let e = essential(t);
-        x1.iter()
-            .zip(x2)
-            .map(|(p, q)| sampson(&e, p, q) < th2)
-            .collect()
-    };
+    let inliers_of = |t: &Vector3<f64>| inlier_mask(&essential(t), x1, x2, th2);
     // Least squares over the inliers: t spans the null space of Σ n̂ n̂ᵀ.
     let mut inliers = inliers_of(&t0);
     let mut m = Matrix3::zeros();
@@ -222,22 +229,7 @@ pub fn translation_ransac(
         t = t0;
     }
     let num_inliers = inliers.iter().filter(|b| **b).count();
-    let front = |t: &Vector3<f64>| {
-        (0..n)
-            .filter(|&i| inliers[i])
-            .filter(|&i| {
-                triangulate(
-                    &Matrix3::identity(),
-                    &Vector3::zeros(),
-                    rotation,
-                    t,
-                    &x1[i],
-                    &x2[i],
-                )
-                .is_some_and(|p| p.z > 0.0 && (rotation * p + t).z > 0.0)
-            })
-            .count()
-    };
+    let front = |t: &Vector3<f64>| count_in_front(rotation, t, x1, x2, &inliers);
     let (fp, fm) = (front(&t), front(&-t));
     let (translation, num_in_front) = if fp >= fm { (t, fp) } else { (-t, fm) };
     Some(RelativePose {
