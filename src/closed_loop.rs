@@ -139,6 +139,10 @@ pub struct Recording {
 const STANDIN_RATE_HZ: f32 = 400.0;
 /// The truth is recorded at this rate (and at every frame), Hz.
 const TRUTH_RATE_HZ: f64 = 50.0;
+/// Above this height (m) the drone has flown; back below 0.05 m and slower than
+/// [`AT_REST_M_S`] it has landed.
+const AIRBORNE_M: f64 = 0.2;
+const AT_REST_M_S: f64 = 0.05;
 /// How long the bench waits for the flight controller's next servo packet (wall clock).
 const FC_TIMEOUT: Duration = Duration::from_secs(10);
 /// The EKF origin (any fixed point: there is no GPS indoors).
@@ -299,6 +303,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
         mission = mission.wait_for_armed();
     }
     let mut fc_armed = false;
+    let mut airborne = false;
     let duration_us = (opts.duration * 1e6) as u64;
     let link_period_us = (1e6 / scene.link.rate as f64).round() as u64;
     let latency_us = (scene.vo.latency as f64 * 1e6).round() as u64;
@@ -467,19 +472,15 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             }
             record_telemetry(rec, ev, t);
         }
-        // Landed is landed, whoever flew it down: a failsafe landing that disarmed on the
-        // ground before the mission's own land step counts (the land step's touchdown above
-        // is the other way).
-        if rec.landed_at.is_none()
-            && rec.armed_ever
-            && !fc_armed
-            && pose.translation.vector.z < 0.05
-        {
+        // Landed is landed, whoever flew it down: a failsafe landing that comes to rest on the
+        // ground before the mission's own land step counts (the land step's touchdown above is
+        // the other way). Judged on the truth, not on telemetry, whose arrival step varies.
+        let z = pose.translation.vector.z;
+        airborne |= z > AIRBORNE_M;
+        if rec.landed_at.is_none() && airborne && z < 0.05 && s.velocity.norm() < AT_REST_M_S {
             rec.landed_at = Some(t);
-            rec.events.push((
-                t,
-                "landed (the flight controller disarmed on the ground)".into(),
-            ));
+            rec.events
+                .push((t, "landed (at rest on the ground after flying)".into()));
         }
 
         // The run ends at its duration, a second after landing, a second after a crash (what
