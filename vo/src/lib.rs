@@ -12,6 +12,7 @@ pub mod fast;
 pub mod five_point;
 pub mod frontend;
 pub mod image;
+pub mod imu_scale;
 pub mod klt;
 pub mod orb;
 pub mod pipeline;

@@ -19,6 +19,7 @@ use crate::camera::CameraIntrinsics;
 use crate::fast::{Corner, FastParams, Grid};
 use crate::frontend::{Features, Frontend};
 use crate::image::ImageView;
+use crate::imu_scale::ImuScale;
 use crate::klt::KltParams;
 use crate::orb::{Descriptor, OrbParams, TrackQuery};
 use crate::pnp::{PoseCw, RotationPrior, pnp_ransac_with_prior};
@@ -76,6 +77,8 @@ pub struct VoConfig {
     pub gyro_prior_sigma_rad: f64,
     /// Keyframes in the local bundle adjustment window; below 3, no bundle adjustment.
     pub local_ba_keyframes: usize,
+    /// Length of the accelerometer scale fit's window, s.
+    pub imu_scale_window_s: f64,
     pub seed: u64,
 }
 
@@ -107,6 +110,7 @@ impl VoConfig {
             max_scale_rel_sigma: 0.25,
             gyro_prior_sigma_rad: 0.002,
             local_ba_keyframes: 5,
+            imu_scale_window_s: 2.0,
             seed: 0,
         }
     }
@@ -136,6 +140,7 @@ impl VoConfig {
             self.range_sigma_m,
             self.max_scale_rel_sigma,
             self.gyro_prior_sigma_rad,
+            self.imu_scale_window_s,
         ];
         if pos.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return bad("thresholds, sigma and parallax angles must be finite and > 0");
@@ -151,7 +156,8 @@ impl VoConfig {
 }
 
 /// A gyro/accelerometer sample in the body frame. The gyro predicts feature motion between
-/// frames; the accelerometer is carried for an IMU scale estimator that is not implemented yet.
+/// frames and checks the map's rotation; the accelerometer gives the map's scale
+/// ([`crate::imu_scale`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ImuSample {
     pub t_us: u64,
@@ -336,6 +342,8 @@ pub struct Vo {
     /// Rangefinder reading at the initialisation reference frame.
     init_ref_range: Option<f64>,
     heights: HeightScale,
+    /// Accelerometer against the map's motion over a sliding window.
+    imu_scale: ImuScale,
     /// Adopted scale (metres per unit) and its relative 1σ when adopted.
     scale_fit: Option<(f64, f64)>,
     keyframes_since_fit: u32,
@@ -405,6 +413,7 @@ impl Vo {
             accel_sum: Vector3::zeros(),
             init_ref_range: None,
             heights: HeightScale::new(HEIGHT_WINDOW),
+            imu_scale: ImuScale::new(cfg.imu_scale_window_s),
             scale_fit: None,
             keyframes_since_fit: 0,
             out_at_init: Vector3::zeros(),
@@ -548,6 +557,9 @@ impl Vo {
             // the map but stop claiming a pose until the picture moves again.
             info = None;
         }
+        let body = info.is_some().then(|| self.body_in_world(&self.pose));
+        let up = self.up_world();
+        self.imu_scale.observe(f.t_us, f.imu, body, &up);
         if info.is_some() {
             self.update_scale(keyframe);
         }
@@ -895,6 +907,7 @@ impl Vo {
         self.scale_doubt_m = 0.0;
         // A new map has new units: fit its scale afresh, starting from the reference frame.
         self.heights.clear();
+        self.imu_scale.clear();
         self.scale_fit = None;
         self.keyframes_since_fit = 0;
         self.out_at_init = self.out_pos;
@@ -1194,7 +1207,8 @@ impl Vo {
             .scale
             .estimate(3)
             .map(|(m, spread)| (m, (2.0 * spread).max(FLOOR_SCALE_MIN_REL)));
-        let best = [from_height, from_floor]
+        let from_imu = self.imu_scale.confirmed();
+        let best = [from_height, from_floor, from_imu]
             .into_iter()
             .flatten()
             .filter(|(m, rel)| m.is_finite() && *m > 0.0 && rel.is_finite())
