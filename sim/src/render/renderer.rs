@@ -148,6 +148,8 @@ struct FrameU {
     sensor: [f32; 4],
     seed: [u32; 4],
     lights: [LightU; MAX_LIGHTS],
+    /// Light k's intensity × run-time factor at [k / 4][k % 4] (for the fragment stage).
+    light_k: [[f32; 4]; MAX_LIGHTS / 4],
 }
 
 #[repr(C)]
@@ -358,6 +360,61 @@ fn virtual_pinhole(m: &CameraModel) -> Result<Pinhole, RenderError> {
     let fx = w / (x1 - x0);
     let fy = h / (y1 - y0);
     Ok([fx, fy, -0.5 - fx * x0, -0.5 - fy * y0])
+}
+
+/// A light's intensity, as the scene gives it.
+fn light_intensity(l: &scenes::Light) -> f32 {
+    match l {
+        scenes::Light::Point { intensity, .. } | scenes::Light::Spot { intensity, .. } => {
+            *intensity
+        }
+    }
+}
+
+/// A light as the shader takes it, its colour scaled by `k` (intensity × run-time factor).
+fn light_u(l: &scenes::Light, k: f32) -> LightU {
+    let (pos, color, range) = match l {
+        scenes::Light::Point {
+            position,
+            color,
+            range,
+            ..
+        }
+        | scenes::Light::Spot {
+            position,
+            color,
+            range,
+            ..
+        } => (*position, *color, *range),
+    };
+    let range = range.max(1e-3);
+    let mut lu = LightU {
+        pos_inv_r2: [pos[0], pos[1], pos[2], 1.0 / (range * range)],
+        color: [color[0] * k, color[1] * k, color[2] * k, 0.0],
+        spot: [0.0, 0.0, -1.0, -2.0],
+        spot_k: [1.0, 0.0, 0.0, 0.0],
+    };
+    if let scenes::Light::Spot {
+        direction,
+        cone_deg,
+        ..
+    } = l
+    {
+        let n = (direction[0].powi(2) + direction[1].powi(2) + direction[2].powi(2))
+            .sqrt()
+            .max(1e-9);
+        let outer = cone_deg.to_radians();
+        // A soft edge over the outer tenth of the cone, as a real spot has.
+        let inner = outer * 0.9;
+        lu.spot = [
+            direction[0] / n,
+            direction[1] / n,
+            direction[2] / n,
+            outer.cos(),
+        ];
+        lu.spot_k = [1.0 / (inner.cos() - outer.cos()), 0.0, 0.0, 0.0];
+    }
+    lu
 }
 
 /// Three well-mixed 32-bit words from the scene seed and the frame index (SplitMix64).
@@ -708,13 +765,40 @@ impl Renderer {
         });
         // The point lights, summed per vertex on the faces the mesh cut for it.
         let points = ((1u64 << world.lights.len()) - 1) as u32 & !spots;
+        // Each light's fixed part (see `L0_PX` in scene.wgsl): f32 values, exact in f64.
+        let mut light_names = Vec::new();
+        for (i, l) in world.lights.iter().enumerate() {
+            let u = light_u(l, 1.0);
+            let [px, py, pz, ir2] = u.pos_inv_r2;
+            let [cr, cg, cb, _] = u.color;
+            let [sx, sy, sz, sw] = u.spot;
+            let sk = u.spot_k[0];
+            for (name, v) in [
+                ("PX", px),
+                ("PY", py),
+                ("PZ", pz),
+                ("IR2", ir2),
+                ("CR", cr),
+                ("CG", cg),
+                ("CB", cb),
+                ("SX", sx),
+                ("SY", sy),
+                ("SZ", sz),
+                ("SW", sw),
+                ("SK", sk),
+            ] {
+                light_names.push((format!("L{i}_{name}"), f64::from(v)));
+            }
+        }
         let constants = |vertex_lights: u32| {
-            [
+            let mut c = vec![
                 ("LIGHTS", world.lights.len() as f64),
                 ("SPOTS", spots as f64),
                 ("NOISE", if noise_on { 1.0 } else { 0.0 }),
                 ("VERTEX_LIGHTS", vertex_lights as f64),
-            ]
+            ];
+            c.extend(light_names.iter().map(|(n, v)| (n.as_str(), *v)));
+            c
         };
         let pixel_constants = constants(0);
         let fs_options = wgpu::PipelineCompilationOptions {
@@ -1208,51 +1292,9 @@ impl Renderer {
         u.sensor = [self.gain * req.exposure_scale * 255.0, read, shot, 0.0];
         u.seed = noise_seed(self.seed, req.frame_index);
         for (i, (l, s)) in self.world_lights.iter().zip(&req.lights.lights).enumerate() {
-            let (pos, color, intensity, range) = match l {
-                scenes::Light::Point {
-                    position,
-                    color,
-                    intensity,
-                    range,
-                    ..
-                }
-                | scenes::Light::Spot {
-                    position,
-                    color,
-                    intensity,
-                    range,
-                    ..
-                } => (*position, *color, *intensity, *range),
-            };
-            let k = intensity * s;
-            let range = range.max(1e-3);
-            let mut lu = LightU {
-                pos_inv_r2: [pos[0], pos[1], pos[2], 1.0 / (range * range)],
-                color: [color[0] * k, color[1] * k, color[2] * k, 0.0],
-                spot: [0.0, 0.0, -1.0, -2.0],
-                spot_k: [1.0, 0.0, 0.0, 0.0],
-            };
-            if let scenes::Light::Spot {
-                direction,
-                cone_deg,
-                ..
-            } = l
-            {
-                let n = (direction[0].powi(2) + direction[1].powi(2) + direction[2].powi(2))
-                    .sqrt()
-                    .max(1e-9);
-                let outer = cone_deg.to_radians();
-                // A soft edge over the outer tenth of the cone, as a real spot has.
-                let inner = outer * 0.9;
-                lu.spot = [
-                    direction[0] / n,
-                    direction[1] / n,
-                    direction[2] / n,
-                    outer.cos(),
-                ];
-                lu.spot_k = [1.0 / (inner.cos() - outer.cos()), 0.0, 0.0, 0.0];
-            }
-            u.lights[i] = lu;
+            let k = light_intensity(l) * s;
+            u.lights[i] = light_u(l, k);
+            u.light_k[i / 4][i % 4] = k;
         }
         self.gpu
             .queue
