@@ -8,12 +8,14 @@
 //! `plain_surface` fault can retexture one owner's surfaces alone.
 //!
 //! Point lights are static in position (faults only scale them), and their irradiance on a
-//! plane is smooth on the scale of the distance to the light, so the renderer lights most
-//! faces per vertex (Gouraud) — on lavapipe per-pixel lighting was ~30 % of a frame's work.
-//! [`Mesh::lit_by`] cuts such faces into a grid graded with that distance (cells of
-//! [`GRADE`] × distance), which keeps the interpolation within about a gray level; faces a
-//! light is too close to, where the level is high and steep (a ceiling above a lamp), stay
-//! lit per pixel, and so do spot cones everywhere.
+//! plane is smooth on the scale of the distance to the light, so with many point lights the
+//! renderer lights most faces per vertex (Gouraud): [`Mesh::lit_by`] cuts such faces into a
+//! grid graded with that distance (cells of [`GRADE`] × distance), which keeps the
+//! interpolation within about a gray level; faces a light is too close to, where the level
+//! is high and steep (a ceiling above a lamp), stay lit per pixel, and so do spot cones
+//! everywhere. The grid is not free — lavapipe shades the 4×4 blocks along every triangle
+//! edge once per triangle — so with fewer than [`VERTEX_LIT_FROM`] point lights every face
+//! is one cell lit per pixel, which is both exact and cheaper.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -64,6 +66,13 @@ const CELL_MAX: f32 = 1.5;
 /// changes fast, and a percent of it is several gray levels.
 pub const VERTEX_LIT_MAX: f32 = 0.5;
 
+/// Point lights from which on [`Mesh::lit_by`] cuts faces for per-vertex lighting. Measured
+/// (callgrind, instructions per 640×480 frame, grid at `GRADE` against every face per
+/// pixel, once fragment-stage uniforms were flat inputs): office_hover (2 point lights)
+/// 50.7 M against 49.2 M, warehouse_distant (3) 45.6 M against 40.8 M, office_hover with
+/// two more lamps (4) 53.1 M against 53.3 M.
+pub const VERTEX_LIT_FROM: usize = 5;
+
 /// A point light as the mesh sees it: where it is, its irradiance at 1 m, its range.
 #[derive(Debug, Clone, Copy)]
 struct PointLight {
@@ -108,9 +117,28 @@ impl Mesh {
         Mesh::build(world, &[])
     }
 
-    /// The world's solids for the renderer: faces cut for per-vertex point lighting where
-    /// that is honest (see the module doc), the rest marked for per-pixel lighting.
+    /// The world's solids for the renderer: with fewer than [`VERTEX_LIT_FROM`] point
+    /// lights every face lit per pixel, else [`Mesh::graded`].
     pub fn lit_by(world: &World) -> Mesh {
+        let points = world
+            .lights
+            .iter()
+            .filter(|l| matches!(l, scenes::Light::Point { .. }))
+            .count();
+        if points >= VERTEX_LIT_FROM {
+            return Mesh::graded(world);
+        }
+        // With no light to cut for, every face is one cell.
+        let mut m = Mesh::build(world, &[]);
+        for g in &mut m.groups {
+            g.vertex_lit = false;
+        }
+        m
+    }
+
+    /// Faces cut for per-vertex point lighting where that is honest (see the module doc),
+    /// the rest marked for per-pixel lighting.
+    pub fn graded(world: &World) -> Mesh {
         let lights: Vec<PointLight> = world
             .lights
             .iter()
@@ -453,7 +481,7 @@ mod tests {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/office_hover.toml");
         let world = World::from_scenario(&scenes::load_file(&path).unwrap());
-        let m = Mesh::lit_by(&world);
+        let m = Mesh::graded(&world);
         let lights: Vec<PointLight> = world
             .lights
             .iter()
@@ -510,6 +538,18 @@ mod tests {
         let mean = sum / count as f32;
         assert!(worst < 0.02, "worst Gouraud error {worst}");
         assert!(mean < 0.0025, "mean Gouraud error {mean}");
+    }
+
+    #[test]
+    fn few_point_lights_light_every_face_per_pixel_in_one_cell() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/office_hover.toml");
+        let world = World::from_scenario(&scenes::load_file(&path).unwrap());
+        assert!(world.lights.len() < VERTEX_LIT_FROM);
+        let m = Mesh::lit_by(&world);
+        assert!(m.groups.iter().all(|g| !g.vertex_lit));
+        assert_eq!(m.indices.len(), Mesh::from_world(&world).indices.len());
+        assert!(Mesh::graded(&world).indices.len() > m.indices.len());
     }
 
     #[test]

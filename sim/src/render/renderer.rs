@@ -11,7 +11,8 @@
 //!   sensor.
 //!
 //! Each shading pipeline comes in two variants: point lights per pixel, and per vertex for
-//! the faces [`Mesh::lit_by`] cut for it (per-pixel lighting was ~30 % of a lavapipe frame).
+//! the faces [`Mesh::lit_by`] cut for it (only with many point lights: see
+//! [`super::mesh::VERTEX_LIT_FROM`]).
 //!
 //! Noise is computed on the GPU from an integer hash of (pixel, scene seed, frame index):
 //! seeded and byte-identical on rerender, and it costs nothing extra on the CPU.
@@ -763,8 +764,12 @@ impl Renderer {
         let spots = world.lights.iter().enumerate().fold(0u32, |m, (i, l)| {
             m | (u32::from(matches!(l, scenes::Light::Spot { .. })) << i)
         });
-        // The point lights, summed per vertex on the faces the mesh cut for it.
-        let points = ((1u64 << world.lights.len()) - 1) as u32 & !spots;
+        // The point lights, summed per vertex on the faces the mesh cut for it (if any).
+        let points = if mesh.groups.iter().any(|g| g.vertex_lit) {
+            ((1u64 << world.lights.len()) - 1) as u32 & !spots
+        } else {
+            0
+        };
         // Each light's fixed part (see `L0_PX` in scene.wgsl): f32 values, exact in f64.
         let mut light_names = Vec::new();
         for (i, l) in world.lights.iter().enumerate() {
@@ -849,7 +854,7 @@ impl Renderer {
             })
         };
         use wgpu::CompareFunction as Cmp;
-        // Both variants, unless there is no point light (then they are the same).
+        // Both variants, unless no face is lit per vertex (then they are the same).
         let lit = |label, fs, targets, depth| {
             let pixel = scene_pipeline(label, fs, targets, depth, 0);
             let vertex = if points == 0 {
