@@ -3,7 +3,8 @@
 //! `cargo run --release -p sim --example render_profile -- [scene.toml] [frames] [WxH]`
 //!
 //! With `RENDER_DUMP=FILE` the blocking run's gray frames are written there back to back
-//! (raw 8-bit), so two builds' images can be compared pixel by pixel.
+//! (raw 8-bit), so two builds' images can be compared pixel by pixel. `RENDER_SUBFRAMES=N`
+//! gives each frame N poses over a 0.01 rad turn (motion blur: the accumulate + post path).
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -32,14 +33,20 @@ fn main() {
         t.elapsed().as_secs_f64() * 1e3
     );
     let lights = LightState::new(&world);
-    let pose = |r: &Renderer, i: u32| {
-        let body = sim::camera::level_body([0.0, 0.0, 1.2], i as f64 * 0.01);
-        r.camera().world_from_camera(&body)
+    let subframes: usize = std::env::var("RENDER_SUBFRAMES")
+        .map_or(1, |v| v.parse().expect("RENDER_SUBFRAMES: a count"));
+    let pose = |r: &Renderer, i: u32| -> Vec<_> {
+        (0..subframes)
+            .map(|k| {
+                let yaw = (i as f64 + k as f64 / subframes as f64) * 0.01;
+                let body = sim::camera::level_body([0.0, 0.0, 1.2], yaw);
+                r.camera().world_from_camera(&body)
+            })
+            .collect()
     };
     for i in 0..4 {
         let p = pose(&r, i);
-        r.render(&FrameRequest::still(&p, &lights, i as u64))
-            .unwrap();
+        r.render(&frame(&p, &lights, i)).unwrap();
     }
     let (mut sub, mut wait) = (0.0, 0.0);
     marker_start();
@@ -50,8 +57,7 @@ fn main() {
     for i in 0..frames {
         let p = pose(&r, i + 4);
         let t = Instant::now();
-        r.submit(&FrameRequest::still(&p, &lights, i as u64))
-            .unwrap();
+        r.submit(&frame(&p, &lights, i)).unwrap();
         let t1 = Instant::now();
         let f = r.collect().unwrap();
         sum += f.gray.iter().map(|&v| v as u64).sum::<u64>();
@@ -78,8 +84,7 @@ fn main() {
         if r.in_flight() == 2 {
             r.collect().unwrap();
         }
-        r.submit(&FrameRequest::still(&p, &lights, i as u64))
-            .unwrap();
+        r.submit(&frame(&p, &lights, i)).unwrap();
     }
     while r.in_flight() > 0 {
         r.collect().unwrap();
@@ -88,6 +93,18 @@ fn main() {
         "{size} pipelined: {:.2} ms/frame",
         t0.elapsed().as_secs_f64() * 1e3 / n
     );
+}
+
+/// Frame `i` over `poses` (one pose: a sharp frame).
+fn frame<'a>(
+    poses: &'a [nalgebra::Isometry3<f64>],
+    lights: &'a LightState,
+    i: u32,
+) -> FrameRequest<'a> {
+    FrameRequest {
+        poses,
+        ..FrameRequest::still(&poses[0], lights, i as u64)
+    }
 }
 
 /// Bracket the blocking frames, so that instruction counts of just those frames (all threads)
