@@ -7,8 +7,8 @@
 //! - **accumulate + post** (distortion, or several poses for motion blur): each pose is drawn
 //!   into an Rgba16Float target with additive blending (weight 1/n), over a virtual pinhole
 //!   view wide enough to cover the distorted image; a full-screen pass then samples it
-//!   through the Brown–Conrady model (per output pixel: undistort, look up) and applies the
-//!   sensor.
+//!   through the Brown–Conrady model (per output pixel: undistort, look up; without
+//!   distortion it reads the texel under the pixel) and applies the sensor.
 //!
 //! Each shading pipeline comes in two variants: point lights per pixel, and per vertex for
 //! the faces [`Mesh::lit_by`] cut for it (only with many point lights: see
@@ -801,6 +801,7 @@ impl Renderer {
                 ("SPOTS", spots as f64),
                 ("NOISE", if noise_on { 1.0 } else { 0.0 }),
                 ("VERTEX_LIGHTS", vertex_lights as f64),
+                ("DISTORTED", if model.is_distorted() { 1.0 } else { 0.0 }),
             ];
             c.extend(light_names.iter().map(|(n, v)| (n.as_str(), *v)));
             c

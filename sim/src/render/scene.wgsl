@@ -20,6 +20,9 @@ override SPOTS: u32 = 0u;
 // faces the mesh cut for it); the others per pixel.
 override VERTEX_LIGHTS: u32 = 0u;
 override NOISE: bool = false;
+// The camera has lens distortion (else the post pass, there for motion blur alone, reads
+// the accumulated image texel for texel).
+override DISTORTED: bool = true;
 
 // What the fragment stage needs of the lights, as pipeline constants: on lavapipe (Mesa
 // 22.x) a uniform-buffer load in a fragment shader is a per-lane gather with a bounds check
@@ -307,46 +310,64 @@ struct Post {
 @group(1) @binding(2) var accum_sampler: sampler;
 @group(1) @binding(3) var<uniform> post: Post;
 
+// The frame and post uniforms, flat (see the light constants above).
 struct FullOut {
     @builtin(position) frag: vec4f,
     @location(5) @interpolate(flat) sensor: vec4f,   // frame.sensor
     @location(6) @interpolate(flat) seed: vec2u,     // frame.seed.xy
+    @location(7) @interpolate(flat) k: vec4f,        // post.k
+    @location(8) @interpolate(flat) virt: vec4f,     // post.virt
+    @location(9) @interpolate(flat) dist: vec4f,     // post.dist
+    @location(10) @interpolate(flat) size: vec4f,    // post.size
 };
 
 @vertex
 fn vs_full(@builtin(vertex_index) i: u32) -> FullOut {
     let x = f32(i32(i & 1u) * 4 - 1);
     let y = f32(i32(i >> 1u) * 4 - 1);
-    return FullOut(vec4f(x, y, 0.0, 1.0), frame.sensor, frame.seed.xy);
+    return FullOut(vec4f(x, y, 0.0, 1.0), frame.sensor, frame.seed.xy, post.k, post.virt,
+                   post.dist, post.size);
 }
 
-// Where output pixel `frag` (framebuffer coordinates) samples the undistorted image.
-fn source_uv(frag: vec2f) -> vec2f {
-    let px = frag - vec2f(0.5);                       // OpenCV pixel coordinates
-    let xd = (px - post.k.zw) / post.k.xy;
+// Where output pixel `f.frag` (framebuffer coordinates) samples the undistorted image.
+fn source_uv(f: FullOut) -> vec2f {
+    let px = f.frag.xy - vec2f(0.5);                  // OpenCV pixel coordinates
+    let xd = (px - f.k.zw) / f.k.xy;
     var x = xd;
     for (var it = 0; it < 10; it++) {                 // undistort by fixed-point iteration
         let r2 = dot(x, x);
-        let radial = 1.0 + post.dist.x * r2 + post.dist.y * r2 * r2;
-        let dx = 2.0 * post.dist.z * x.x * x.y + post.dist.w * (r2 + 2.0 * x.x * x.x);
-        let dy = post.dist.z * (r2 + 2.0 * x.y * x.y) + 2.0 * post.dist.w * x.x * x.y;
+        let radial = 1.0 + f.dist.x * r2 + f.dist.y * r2 * r2;
+        let dx = 2.0 * f.dist.z * x.x * x.y + f.dist.w * (r2 + 2.0 * x.x * x.x);
+        let dy = f.dist.z * (r2 + 2.0 * x.y * x.y) + 2.0 * f.dist.w * x.x * x.y;
         x = (xd - vec2f(dx, dy)) / radial;
     }
-    let src = x * post.virt.xy + post.virt.zw + vec2f(0.5);
-    return src / post.size.xy;
+    let src = x * f.virt.xy + f.virt.zw + vec2f(0.5);
+    return src / f.size.xy;
+}
+
+// The accumulated radiance (rgb) and depth (a) seen by output pixel `f.frag`: through the
+// lens, or without distortion the texel under the pixel.
+fn accumulated(f: FullOut) -> vec4f {
+    if DISTORTED {
+        return textureSampleLevel(accum_tex, accum_sampler, source_uv(f), 0.0);
+    }
+    return textureLoad(accum_tex, vec2i(f.frag.xy), 0);
 }
 
 @fragment
 fn fs_post(f: FullOut) -> @location(0) f32 {
-    let c = textureSampleLevel(accum_tex, accum_sampler, source_uv(f.frag.xy), 0.0);
+    let c = accumulated(f);
     return sensor(luma(c.rgb), pixel(f.frag.xy), f.sensor, f.seed);
 }
 
 @fragment
 fn fs_post_aux(f: FullOut) -> AuxOut {
-    let uv = source_uv(f.frag.xy);
-    let c = textureSampleLevel(accum_tex, accum_sampler, uv, 0.0);
-    let texel = vec2i(clamp(floor(uv * post.size.xy), vec2f(0.0), post.size.xy - vec2f(1.0)));
+    let c = accumulated(f);
+    var texel = vec2i(f.frag.xy);
+    if DISTORTED {
+        let uv = source_uv(f);
+        texel = vec2i(clamp(floor(uv * f.size.xy), vec2f(0.0), f.size.xy - vec2f(1.0)));
+    }
     var o: AuxOut;
     o.gray = sensor(luma(c.rgb), pixel(f.frag.xy), f.sensor, f.seed);
     o.rgb = vec4f(clamp(c.rgb * f.sensor.x / 255.0, vec3f(0.0), vec3f(1.0)), 1.0);
