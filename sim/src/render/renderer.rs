@@ -1383,6 +1383,44 @@ mod tests {
         }
     }
 
+    /// The uniform buffers are read by the vertex stages alone: on lavapipe a fragment
+    /// stage's uniform load is a per-lane gather (see `L0_PX` in scene.wgsl).
+    #[test]
+    fn only_vertex_stages_read_uniform_buffers() {
+        let src = include_str!("scene.wgsl");
+        let vertex_side = ["vs_main", "vs_full", "vertex_light"];
+        let mut rest = src;
+        let mut seen = 0;
+        while let Some(at) = rest.find("\nfn ") {
+            rest = &rest[at + 4..];
+            let name = &rest[..rest.find('(').unwrap()];
+            // The body: up to the brace that closes the first one.
+            let open = rest.find('{').unwrap();
+            let mut depth = 0;
+            let close = rest[open..]
+                .char_indices()
+                .find(|&(_, c)| {
+                    depth += match c {
+                        '{' => 1,
+                        '}' => -1,
+                        _ => 0,
+                    };
+                    depth == 0
+                })
+                .unwrap()
+                .0;
+            let body = &rest[open..open + close];
+            seen += 1;
+            if vertex_side.contains(&name) {
+                continue;
+            }
+            for u in ["frame.", "draw.", "view.", "post."] {
+                assert!(!body.contains(u), "fn {name} reads `{u}`");
+            }
+        }
+        assert!(seen > 10, "{seen} functions found");
+    }
+
     #[test]
     fn noise_seeds_differ_by_frame_and_scene() {
         assert_ne!(noise_seed(1, 0), noise_seed(1, 1));
