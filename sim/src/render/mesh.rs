@@ -47,8 +47,24 @@ pub struct Mesh {
     pub groups: Vec<DrawGroup>,
 }
 
-/// Segments around a pillar.
-const CYLINDER_SEGMENTS: usize = 48;
+/// Largest distance between a pillar's polygon and its true circle (the collider), m. The
+/// vertices sit outside the circle and the facet middles inside by as much, which needs
+/// 32 segments at r = 0.2 m for 0.48 mm; the 48 vertices on the circle used before were
+/// 0.43 mm inside. Segments cost: each is a pair of tall, thin triangles, and lavapipe
+/// shades the 4×4 blocks along every edge once per triangle (office_hover: 49.2 → 46.9 M
+/// instructions per frame; without the pillar 39.3 M).
+const CYLINDER_TOLERANCE: f32 = 0.0005;
+
+/// Segments around a pillar of radius `r` and the radius of its vertices: the fewest whose
+/// polygon stays within [`CYLINDER_TOLERANCE`] of the circle on both sides (vertices at
+/// R = 2r / (1 + cos(π/n)) put both errors at r · tan²(π / 2n)).
+fn cylinder_segments(r: f32) -> (usize, f32) {
+    let half = (CYLINDER_TOLERANCE / r.max(1e-6)).sqrt().atan();
+    let n = (std::f32::consts::PI / (2.0 * half))
+        .ceil()
+        .clamp(8.0, 256.0) as usize;
+    (n, 2.0 * r / (1.0 + (std::f32::consts::PI / n as f32).cos()))
+}
 /// Cell size of a vertex-lit face as a fraction of the distance to the nearest light. The
 /// relative error of interpolating inverse-square light grows as its square, and each
 /// triangle costs: lavapipe shades the 4×4 blocks along every edge once per triangle, so
@@ -297,7 +313,7 @@ impl Mesh {
         lights: &[PointLight],
         out: &mut [Vec<u32>; 2],
     ) {
-        let n = CYLINDER_SEGMENTS;
+        let (n, rv) = cylinder_segments(r);
         // The side: lit per vertex unless a light is close to it; then cut along its height
         // (around it, the segments are already a few centimetres wide).
         let (zc, zh) = ((z0 + z1) / 2.0, (z1 - z0) / 2.0);
@@ -325,7 +341,7 @@ impl Mesh {
             for &dz in &zs {
                 let z = zc + dz;
                 self.vertices.push(Vertex {
-                    pos: [c[0] + r * co, c[1] + r * s, z],
+                    pos: [c[0] + rv * co, c[1] + rv * s, z],
                     normal,
                     uv: [th * r, -z],
                 });
@@ -361,7 +377,7 @@ impl Mesh {
             });
             for k in 0..n {
                 let th = k as f32 / n as f32 * std::f32::consts::TAU;
-                let p = [c[0] + r * th.cos(), c[1] + r * th.sin(), z];
+                let p = [c[0] + rv * th.cos(), c[1] + rv * th.sin(), z];
                 self.vertices.push(Vertex {
                     pos: p,
                     normal,
@@ -580,6 +596,26 @@ mod tests {
             let duv = ((b.uv[0] - a.uv[0]).powi(2) + (b.uv[1] - a.uv[1]).powi(2)).sqrt();
             assert!((duv - dot(e1, e1).sqrt()).abs() < 1e-5);
         }
+    }
+
+    #[test]
+    fn pillar_polygons_stay_within_tolerance_of_the_circle() {
+        for r in [0.05f32, 0.2, 0.5, 1.5] {
+            let (n, rv) = cylinder_segments(r);
+            let mid = rv * (std::f32::consts::PI / n as f32).cos();
+            assert!(rv - r <= CYLINDER_TOLERANCE * 1.001, "r {r}: vertices {rv}");
+            assert!(r - mid <= CYLINDER_TOLERANCE * 1.001, "r {r}: facets {mid}");
+            // And not many more segments than that needs.
+            let (m, _) = cylinder_segments_with(r, n - 1);
+            assert!(r - m > CYLINDER_TOLERANCE || n == 8, "r {r}: {n} segments");
+        }
+        assert_eq!(cylinder_segments(0.2).0, 32);
+    }
+
+    /// How far inside the circle the facet middles of `n` balanced segments lie.
+    fn cylinder_segments_with(r: f32, n: usize) -> (f32, f32) {
+        let rv = 2.0 * r / (1.0 + (std::f32::consts::PI / n as f32).cos());
+        (rv * (std::f32::consts::PI / n as f32).cos(), rv)
     }
 
     #[test]
