@@ -8,12 +8,14 @@
 //! `plain_surface` fault can retexture one owner's surfaces alone.
 //!
 //! Point lights are static in position (faults only scale them), and their irradiance on a
-//! plane is smooth on the scale of the distance to the light, so the renderer lights most
-//! faces per vertex (Gouraud) — on lavapipe per-pixel lighting was ~30 % of a frame's work.
-//! [`Mesh::lit_by`] cuts such faces into a grid graded with that distance (cells of
-//! [`GRADE`] × distance), which keeps the interpolation within about a gray level; faces a
-//! light is too close to, where the level is high and steep (a ceiling above a lamp), stay
-//! lit per pixel, and so do spot cones everywhere.
+//! plane is smooth on the scale of the distance to the light, so with many point lights the
+//! renderer lights most faces per vertex (Gouraud): [`Mesh::lit_by`] cuts such faces into a
+//! grid graded with that distance (cells of [`GRADE`] × distance), which keeps the
+//! interpolation within about a gray level; faces a light is too close to, where the level
+//! is high and steep (a ceiling above a lamp), stay lit per pixel, and so do spot cones
+//! everywhere. The grid is not free — lavapipe shades the 4×4 blocks along every triangle
+//! edge once per triangle — so with fewer than [`VERTEX_LIT_FROM`] point lights every face
+//! is one cell lit per pixel, which is both exact and cheaper.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -45,8 +47,24 @@ pub struct Mesh {
     pub groups: Vec<DrawGroup>,
 }
 
-/// Segments around a pillar.
-const CYLINDER_SEGMENTS: usize = 48;
+/// Largest distance between a pillar's polygon and its true circle (the collider), m. The
+/// vertices sit outside the circle and the facet middles inside by as much, which needs
+/// 32 segments at r = 0.2 m for 0.48 mm; the 48 vertices on the circle used before were
+/// 0.43 mm inside. Segments cost: each is a pair of tall, thin triangles, and lavapipe
+/// shades the 4×4 blocks along every edge once per triangle (office_hover: 49.2 → 46.9 M
+/// instructions per frame; without the pillar 39.3 M).
+const CYLINDER_TOLERANCE: f32 = 0.0005;
+
+/// Segments around a pillar of radius `r` and the radius of its vertices: the fewest whose
+/// polygon stays within [`CYLINDER_TOLERANCE`] of the circle on both sides (vertices at
+/// R = 2r / (1 + cos(π/n)) put both errors at r · tan²(π / 2n)).
+fn cylinder_segments(r: f32) -> (usize, f32) {
+    let half = (CYLINDER_TOLERANCE / r.max(1e-6)).sqrt().atan();
+    let n = (std::f32::consts::PI / (2.0 * half))
+        .ceil()
+        .clamp(8.0, 256.0) as usize;
+    (n, 2.0 * r / (1.0 + (std::f32::consts::PI / n as f32).cos()))
+}
 /// Cell size of a vertex-lit face as a fraction of the distance to the nearest light. The
 /// relative error of interpolating inverse-square light grows as its square, and each
 /// triangle costs: lavapipe shades the 4×4 blocks along every edge once per triangle, so
@@ -63,6 +81,13 @@ const CELL_MAX: f32 = 1.5;
 /// distance to the face) may exceed this is lit per pixel: there the level is high and
 /// changes fast, and a percent of it is several gray levels.
 pub const VERTEX_LIT_MAX: f32 = 0.5;
+
+/// Point lights from which on [`Mesh::lit_by`] cuts faces for per-vertex lighting. Measured
+/// (callgrind, instructions per 640×480 frame, grid at `GRADE` against every face per
+/// pixel, once fragment-stage uniforms were flat inputs): office_hover (2 point lights)
+/// 50.7 M against 49.2 M, warehouse_distant (3) 45.6 M against 40.8 M, office_hover with
+/// two more lamps (4) 53.1 M against 53.3 M.
+pub const VERTEX_LIT_FROM: usize = 5;
 
 /// A point light as the mesh sees it: where it is, its irradiance at 1 m, its range.
 #[derive(Debug, Clone, Copy)]
@@ -108,9 +133,28 @@ impl Mesh {
         Mesh::build(world, &[])
     }
 
-    /// The world's solids for the renderer: faces cut for per-vertex point lighting where
-    /// that is honest (see the module doc), the rest marked for per-pixel lighting.
+    /// The world's solids for the renderer: with fewer than [`VERTEX_LIT_FROM`] point
+    /// lights every face lit per pixel, else [`Mesh::graded`].
     pub fn lit_by(world: &World) -> Mesh {
+        let points = world
+            .lights
+            .iter()
+            .filter(|l| matches!(l, scenes::Light::Point { .. }))
+            .count();
+        if points >= VERTEX_LIT_FROM {
+            return Mesh::graded(world);
+        }
+        // With no light to cut for, every face is one cell.
+        let mut m = Mesh::build(world, &[]);
+        for g in &mut m.groups {
+            g.vertex_lit = false;
+        }
+        m
+    }
+
+    /// Faces cut for per-vertex point lighting where that is honest (see the module doc),
+    /// the rest marked for per-pixel lighting.
+    pub fn graded(world: &World) -> Mesh {
         let lights: Vec<PointLight> = world
             .lights
             .iter()
@@ -269,7 +313,7 @@ impl Mesh {
         lights: &[PointLight],
         out: &mut [Vec<u32>; 2],
     ) {
-        let n = CYLINDER_SEGMENTS;
+        let (n, rv) = cylinder_segments(r);
         // The side: lit per vertex unless a light is close to it; then cut along its height
         // (around it, the segments are already a few centimetres wide).
         let (zc, zh) = ((z0 + z1) / 2.0, (z1 - z0) / 2.0);
@@ -297,7 +341,7 @@ impl Mesh {
             for &dz in &zs {
                 let z = zc + dz;
                 self.vertices.push(Vertex {
-                    pos: [c[0] + r * co, c[1] + r * s, z],
+                    pos: [c[0] + rv * co, c[1] + rv * s, z],
                     normal,
                     uv: [th * r, -z],
                 });
@@ -333,7 +377,7 @@ impl Mesh {
             });
             for k in 0..n {
                 let th = k as f32 / n as f32 * std::f32::consts::TAU;
-                let p = [c[0] + r * th.cos(), c[1] + r * th.sin(), z];
+                let p = [c[0] + rv * th.cos(), c[1] + rv * th.sin(), z];
                 self.vertices.push(Vertex {
                     pos: p,
                     normal,
@@ -453,7 +497,7 @@ mod tests {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/office_hover.toml");
         let world = World::from_scenario(&scenes::load_file(&path).unwrap());
-        let m = Mesh::lit_by(&world);
+        let m = Mesh::graded(&world);
         let lights: Vec<PointLight> = world
             .lights
             .iter()
@@ -513,6 +557,18 @@ mod tests {
     }
 
     #[test]
+    fn few_point_lights_light_every_face_per_pixel_in_one_cell() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/office_hover.toml");
+        let world = World::from_scenario(&scenes::load_file(&path).unwrap());
+        assert!(world.lights.len() < VERTEX_LIT_FROM);
+        let m = Mesh::lit_by(&world);
+        assert!(m.groups.iter().all(|g| !g.vertex_lit));
+        assert_eq!(m.indices.len(), Mesh::from_world(&world).indices.len());
+        assert!(Mesh::graded(&world).indices.len() > m.indices.len());
+    }
+
+    #[test]
     fn box_faces_wind_outward_and_uvs_are_metres() {
         let mut m = Mesh::default();
         let mut out: [Vec<u32>; 2] = Default::default();
@@ -540,6 +596,26 @@ mod tests {
             let duv = ((b.uv[0] - a.uv[0]).powi(2) + (b.uv[1] - a.uv[1]).powi(2)).sqrt();
             assert!((duv - dot(e1, e1).sqrt()).abs() < 1e-5);
         }
+    }
+
+    #[test]
+    fn pillar_polygons_stay_within_tolerance_of_the_circle() {
+        for r in [0.05f32, 0.2, 0.5, 1.5] {
+            let (n, rv) = cylinder_segments(r);
+            let mid = rv * (std::f32::consts::PI / n as f32).cos();
+            assert!(rv - r <= CYLINDER_TOLERANCE * 1.001, "r {r}: vertices {rv}");
+            assert!(r - mid <= CYLINDER_TOLERANCE * 1.001, "r {r}: facets {mid}");
+            // And not many more segments than that needs.
+            let (m, _) = cylinder_segments_with(r, n - 1);
+            assert!(r - m > CYLINDER_TOLERANCE || n == 8, "r {r}: {n} segments");
+        }
+        assert_eq!(cylinder_segments(0.2).0, 32);
+    }
+
+    /// How far inside the circle the facet middles of `n` balanced segments lie.
+    fn cylinder_segments_with(r: f32, n: usize) -> (f32, f32) {
+        let rv = 2.0 * r / (1.0 + (std::f32::consts::PI / n as f32).cos());
+        (rv * (std::f32::consts::PI / n as f32).cos(), rv)
     }
 
     #[test]
