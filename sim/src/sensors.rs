@@ -135,6 +135,8 @@ pub struct Rangefinder {
     period_us: u64,
     next_us: u64,
     held: Option<f64>,
+    /// When the held reading was taken.
+    held_us: u64,
 }
 
 impl Rangefinder {
@@ -160,6 +162,7 @@ impl Rangefinder {
             period_us,
             next_us: 0,
             held: None,
+            held_us: 0,
         }
     }
 
@@ -177,6 +180,7 @@ impl Rangefinder {
         }
         if t_us >= self.next_us {
             self.next_us = t_us - t_us % self.period_us + self.period_us;
+            self.held_us = t_us;
             let noise: f64 = self.rng.sample(StandardNormal);
             self.held = truth.and_then(|r| {
                 let r = r + noise * self.cfg.noise as f64;
@@ -185,6 +189,12 @@ impl Rangefinder {
             });
         }
         self.held
+    }
+
+    /// When the reading [`Rangefinder::sample`] last returned was taken (it holds readings
+    /// between its own samples, so the same reading can serve several steps).
+    pub fn reading_us(&self) -> u64 {
+        self.held_us
     }
 
     pub fn max_range(&self) -> f64 {
@@ -198,6 +208,8 @@ pub struct Readings {
     pub imu: ImuSample,
     /// The rangefinder's reading; `None` when out of range, dropped out, or there is none.
     pub range: Option<f64>,
+    /// When that reading was taken (µs; readings are held between the sensor's samples).
+    pub range_t_us: Option<u64>,
 }
 
 /// Every sensor of a scene's vehicle except the camera.
@@ -231,11 +243,18 @@ impl Sensors {
         let imu = self
             .imu
             .sample(state.t_us, dt, state.angular_velocity, state.specific_force);
-        let range = self
-            .rangefinder
-            .as_mut()
-            .and_then(|r| r.sample(state.t_us, state.range));
-        Readings { imu, range }
+        let (range, range_t_us) = match self.rangefinder.as_mut() {
+            Some(r) => {
+                let v = r.sample(state.t_us, state.range);
+                (v, v.map(|_| r.reading_us()))
+            }
+            None => (None, None),
+        };
+        Readings {
+            imu,
+            range,
+            range_t_us,
+        }
     }
 }
 

@@ -209,7 +209,7 @@ pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>
             .process(&FrameInput {
                 t_us,
                 image: view,
-                range_m: None,
+                range: None,
                 imu: &[],
             })
             .with_context(|| format!("VO failed on {what}"))?;

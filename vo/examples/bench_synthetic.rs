@@ -52,7 +52,7 @@ fn main() {
             let input = FrameInput {
                 t_us: i as u64 * 33_333,
                 image: ImageView::new(img, w, h, w).unwrap(),
-                range_m: None,
+                range: None,
                 imu: &[],
             };
             let t0 = Instant::now();

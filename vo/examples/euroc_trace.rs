@@ -60,7 +60,7 @@ fn main() {
             .process(&FrameInput {
                 t_us: t_ns / 1000,
                 image: ImageView::new(img.as_raw(), 640, 480, 640).unwrap(),
-                range_m: None,
+                range: None,
                 imu: &[],
             })
             .unwrap();

@@ -26,6 +26,8 @@ const CORRELATION_FRAMES: usize = 10;
 /// Per frame, the integrated rotation is pulled this fraction of the way to the map's: the
 /// gyro is smooth over a window, the map's rotation is drift-free.
 const ROTATION_BLEND: f64 = 0.02;
+/// Least RMS accelerometer displacement beyond a constant acceleration, m, for an answer.
+const MIN_EXCITATION_M: f64 = 0.03;
 /// Fewest window frames for an answer.
 const MIN_FRAMES: usize = 20;
 
@@ -196,7 +198,15 @@ impl ImuScale {
         // The map's errors are not white: they come in runs (a keyframe's adjustment moves
         // every later pose). Count one independent sample per CORRELATION_FRAMES frames.
         let inflate = CORRELATION_FRAMES as f64;
-        let var = chol.inverse()[(0, 0)] * s2 * inflate;
+        let c00 = chol.inverse()[(0, 0)];
+        // The accelerometer's own excitation: the RMS of its displacement that no start
+        // velocity and constant acceleration explain (the Schur complement of λ is its sum
+        // of squares). Below a few centimetres the map's noise decides the fit, however the
+        // residuals look (a drone turning on the spot wobbles by millimetres).
+        if (1.0 / (c00 * rows as f64)).sqrt() < MIN_EXCITATION_M {
+            return None;
+        }
+        let var = c00 * s2 * inflate;
         let rel = var.sqrt() / lambda;
         Some((1.0 / lambda, rel))
     }
@@ -269,8 +279,13 @@ mod tests {
 
     #[test]
     fn accelerating_body_gives_its_scale() {
-        // x = 0.25 sin(2t): accelerations of up to 1 m/s², as a drone starting and stopping.
-        let est = fly(|t| 0.25 * (2.0 * t).sin(), |t| -(2.0 * t).sin(), 0.3, 3.0);
+        // x = 0.4 sin(2t): accelerations of up to 1.6 m/s², a brisk drone starting and stopping.
+        let est = fly(
+            |t| 0.4 * (2.0 * t).sin(),
+            |t| -1.6 * (2.0 * t).sin(),
+            0.3,
+            3.0,
+        );
         let (s, rel) = est.estimate().unwrap();
         assert!((s - 0.3).abs() < 3.0 * rel * s, "{s} ± {rel}");
         assert!(rel < 0.05, "{rel}");

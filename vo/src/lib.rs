@@ -28,5 +28,6 @@ pub use error::VoError;
 pub use frontend::Frontend;
 pub use image::{GrayImage, ImageView};
 pub use pipeline::{
-    FrameInput, ImuSample, ScaleStatus, TrackedPoint, TrackingState, Vo, VoConfig, VoEstimate,
+    FrameInput, ImuSample, RangeReading, ScaleStatus, TrackedPoint, TrackingState, Vo, VoConfig,
+    VoEstimate,
 };

@@ -167,14 +167,23 @@ pub struct ImuSample {
     pub accel: [f64; 3],
 }
 
+/// A rangefinder reading and when it was taken.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RangeReading {
+    pub t_us: u64,
+    pub metres: f32,
+}
+
 /// One camera frame and the other sensors since the previous frame.
 #[derive(Clone, Copy, Debug)]
 pub struct FrameInput<'a> {
     /// Capture time, microseconds.
     pub t_us: u64,
     pub image: ImageView<'a>,
-    /// Downward rangefinder reading at capture time, metres.
-    pub range_m: Option<f32>,
+    /// The downward rangefinder's latest reading. A rangefinder slower than the camera hands
+    /// the same reading to several frames; only a reading newer than the previous frame's is
+    /// used, paired with the map's height at its own time.
+    pub range: Option<RangeReading>,
     /// IMU samples since the previous frame, in time order.
     pub imu: &'a [ImuSample],
 }
@@ -281,6 +290,8 @@ const HEIGHT_WINDOW: usize = 30;
 /// Relative scale doubt added per keyframe since the scale was last fitted: new points are
 /// triangulated from the current, slightly off, map, so its scale wanders.
 const SCALE_DRIFT_PER_KEYFRAME: f64 = 0.005;
+/// Least time between keyframes made only because the view holds few corners, µs.
+const POOR_VIEW_KEYFRAME_US: u64 = 95_000;
 /// Frames after a map is made during which a better scale re-places its whole displacement:
 /// as long as the height fit's window still reaches back to the map's reference frame, the fit
 /// describes all of that displacement (a take-off climb of a metre, placed with the first
@@ -322,7 +333,7 @@ pub struct Vo {
     median_depth: f64,
     frozen_frames: u32,
     scale: ScaleEstimator,
-    scale_scratch: Vec<f64>,
+    scale_scratch: Vec<[f64; 3]>,
     pnp_scratch: PnpScratch,
     out_pos: Vector3<f64>,
     prev_internal_body: Vector3<f64>,
@@ -334,19 +345,32 @@ pub struct Vo {
     scale_doubt_m: f64,
     rot_var: f64,
     lm_at_kf: usize,
+    /// The rotation-compensated parallax of the last keyframe, radians.
+    kf_parallax: f64,
+    /// Tracks right after the last keyframe's detection: what this view can hold.
+    tracks_at_kf: usize,
+    /// Capture time of the last keyframe.
+    kf_t_us: u64,
     /// This frame's rangefinder reading, metres.
-    cur_range: Option<f64>,
+    /// This frame's rangefinder reading (metres, time) when it is new since the last frame.
+    cur_range: Option<(f64, u64)>,
+    /// The body's map height and time at the last tracked frame (to place a reading taken
+    /// between that frame and this one).
+    prev_height: Option<(u64, f64)>,
     range_seen: bool,
     /// Specific force summed in the VO world before the first map: its direction is up.
     accel_sum: Vector3<f64>,
     /// Rangefinder reading at the initialisation reference frame.
-    init_ref_range: Option<f64>,
+    init_ref_range: Option<(f64, u64)>,
     heights: HeightScale,
     /// Accelerometer against the map's motion over a sliding window.
     imu_scale: ImuScale,
     /// Adopted scale (metres per unit) and its relative 1σ when adopted.
     scale_fit: Option<(f64, f64)>,
-    keyframes_since_fit: u32,
+    /// Keyframes since the scale fit in use, each counted by its parallax against the
+    /// keyframe threshold (at most one): a view too poor in corners to hold `max_features`
+    /// makes a keyframe at every frame, and each adds little new map.
+    keyframes_since_fit: f64,
     /// Output and internal body positions at the current map's reference frame.
     out_at_init: Vector3<f64>,
     int_at_init: Vector3<f64>,
@@ -408,14 +432,18 @@ impl Vo {
             scale_doubt_m: 0.0,
             rot_var: 0.0,
             lm_at_kf: 0,
+            kf_parallax: 0.0,
+            tracks_at_kf: 0,
+            kf_t_us: 0,
             cur_range: None,
+            prev_height: None,
             range_seen: false,
             accel_sum: Vector3::zeros(),
             init_ref_range: None,
             heights: HeightScale::new(HEIGHT_WINDOW),
             imu_scale: ImuScale::new(cfg.imu_scale_window_s),
             scale_fit: None,
-            keyframes_since_fit: 0,
+            keyframes_since_fit: 0.0,
             out_at_init: Vector3::zeros(),
             int_at_init: Vector3::zeros(),
             placed_in_map: false,
@@ -476,11 +504,12 @@ impl Vo {
         let prev_t = self.last_t;
         let dt = prev_t.map(|p| (f.t_us - p) as f64 * 1e-6);
         self.last_t = Some(f.t_us);
-        self.cur_range = f
-            .range_m
-            .map(f64::from)
-            .filter(|r| r.is_finite() && *r > 0.05);
-        self.range_seen |= self.cur_range.is_some();
+        let range = f
+            .range
+            .filter(|r| r.metres.is_finite() && r.metres > 0.05 && r.t_us <= f.t_us);
+        self.range_seen |= range.is_some();
+        let fresh = range.filter(|r| prev_t.is_none_or(|p| r.t_us > p));
+        self.cur_range = fresh.map(|r| (f64::from(r.metres), r.t_us));
         if !self.initialised_once {
             let r_wb = self.body_in_world(&self.pose).0;
             for s in f.imu {
@@ -535,8 +564,8 @@ impl Vo {
                 Some(h) => {
                     info = Some(h);
                     keyframe = self.maybe_keyframe();
-                    if let Some(r) = f.range_m {
-                        self.scale_from_range(r as f64);
+                    if let Some((r, _)) = self.cur_range {
+                        self.scale_from_range(r);
                     }
                 }
                 None => self.lose(),
@@ -909,15 +938,17 @@ impl Vo {
         self.heights.clear();
         self.imu_scale.clear();
         self.scale_fit = None;
-        self.keyframes_since_fit = 0;
+        self.keyframes_since_fit = 0.0;
         self.out_at_init = self.out_pos;
         self.int_at_init = self.body_in_world(&reference).1;
         self.prev_internal_body = self.int_at_init;
         self.placed_in_map = false;
         self.heights_since_init = 0;
-        if let Some(r) = self.init_ref_range {
-            self.push_height(&reference, r);
+        self.prev_height = None;
+        if let Some((r, at)) = self.init_ref_range {
+            self.push_height(&reference, r, at, at);
         }
+        self.kf_parallax = 0.0;
         self.new_keyframe();
         true
     }
@@ -1030,14 +1061,24 @@ impl Vo {
             median(&mut par)
         };
         let n_lm = self.tracks.iter().filter(|t| t.landmark.is_some()).count();
-        let thin =
-            n_lm * 3 < self.lm_at_kf * 2 || self.tracks.len() * 10 < self.cfg.max_features * 7;
+        let tri_half = 0.5 * self.deg(self.cfg.triangulation_parallax_deg);
+        // Thinned since the keyframe (landmarks or tracks lost): replenish at little parallax.
+        let thinned =
+            n_lm * 3 < self.lm_at_kf * 2 || self.tracks.len() * 10 < self.tracks_at_kf * 7;
+        // A view poorer in corners than `max_features` is thin for good. It replenishes at
+        // most ten times a second: at 30 frames per second a keyframe at every frame (each a
+        // bundle adjustment, with new points on baselines of millimetres) bent the map near a
+        // wall; a 10 Hz sequence (KITTI) still gets one per frame.
+        let poor = self.tracks.len() * 10 < self.cfg.max_features * 7;
+        let since_kf_us = self.last_t.unwrap_or(0).saturating_sub(self.kf_t_us);
         let want = p > self.deg(self.cfg.keyframe_parallax_deg)
-            || (thin && p > 0.5 * self.deg(self.cfg.triangulation_parallax_deg))
+            || (thinned && p > tri_half)
+            || (poor && p > tri_half && since_kf_us >= POOR_VIEW_KEYFRAME_US)
             || n_lm < 2 * self.cfg.min_inliers;
         if !want {
             return false;
         }
+        self.kf_parallax = p;
         self.new_keyframe();
         true
     }
@@ -1102,6 +1143,8 @@ impl Vo {
         self.kf_pose = self.pose;
         self.gyro_since_kf.restart();
         self.lm_at_kf = self.tracks.iter().filter(|t| t.landmark.is_some()).count();
+        self.tracks_at_kf = self.tracks.len();
+        self.kf_t_us = self.last_t.unwrap_or(0);
     }
 
     /// Local bundle adjustment over the keyframe window: refines the landmarks and this
@@ -1177,30 +1220,43 @@ impl Vo {
     }
 
     /// A (map height, floor height) pair for the scale fit: the range along the beam, projected
-    /// on the vertical (floor level), against the body's height in map units.
-    fn push_height(&mut self, p: &PoseCw, range: f64) {
+    /// on the vertical (floor level), against the body's height in map units — at the
+    /// reading's time `at_us`, interpolated from the last tracked frame's height when the
+    /// reading fell between that frame and this pose's time `t_us`.
+    fn push_height(&mut self, p: &PoseCw, range: f64, at_us: u64, t_us: u64) {
         self.heights_since_init += 1;
         let (r_wb, c) = self.body_in_world(p);
         let up = self.up_world();
+        let mut z = c.dot(&up);
+        if let Some((t0, z0)) = self.prev_height
+            && t0 < at_us
+            && at_us < t_us
+        {
+            z = z0 + (z - z0) * (at_us - t0) as f64 / (t_us - t0) as f64;
+        }
         let cos = -(r_wb * self.cfg.rangefinder_dir_body).dot(&up);
         if cos > 0.7 {
-            self.heights.push(c.dot(&up), range * cos);
+            self.heights.push(z, range * cos);
         }
     }
 
     /// After a tracked pose: add this frame's height pair and adopt a scale fit when it is
     /// more certain than the one in use (whose doubt grows with every keyframe).
     fn update_scale(&mut self, keyframe: bool) {
-        if let Some(r) = self.cur_range {
-            let p = self.pose;
-            self.push_height(&p, r);
+        let p = self.pose;
+        let now = self.last_t.unwrap_or(0);
+        if let Some((r, at)) = self.cur_range {
+            self.push_height(&p, r, at, now);
         }
+        let z = self.body_in_world(&p).1.dot(&self.up_world());
+        self.prev_height = Some((now, z));
         if keyframe && self.scale_fit.is_some() {
-            self.keyframes_since_fit += 1;
+            let full = self.deg(self.cfg.keyframe_parallax_deg);
+            self.keyframes_since_fit += (self.kf_parallax / full).min(1.0);
         }
         let current = self
             .scale_fit
-            .map(|(_, rel)| rel + SCALE_DRIFT_PER_KEYFRAME * self.keyframes_since_fit as f64)
+            .map(|(_, rel)| rel + SCALE_DRIFT_PER_KEYFRAME * self.keyframes_since_fit)
             .unwrap_or(f64::INFINITY);
         let from_height = self.heights.estimate(self.cfg.range_sigma_m);
         let from_floor = self
@@ -1217,7 +1273,7 @@ impl Vo {
             && rel < current
         {
             self.scale_fit = Some((m, rel));
-            self.keyframes_since_fit = 0;
+            self.keyframes_since_fit = 0.0;
             // While the map is young, its whole displacement is re-placed with the better
             // scale, not just what follows; later the map's own scale wanders, and each step
             // is scaled by the fit of its time.
@@ -1230,7 +1286,7 @@ impl Vo {
     /// The scale in use and its relative 1σ now; `None` while unknown or too uncertain.
     fn scale_now(&self) -> Option<(f64, f64)> {
         let (m, rel) = self.scale_fit?;
-        let rel = rel + SCALE_DRIFT_PER_KEYFRAME * self.keyframes_since_fit as f64;
+        let rel = rel + SCALE_DRIFT_PER_KEYFRAME * self.keyframes_since_fit;
         (rel <= self.cfg.max_scale_rel_sigma).then_some((m, rel))
     }
 
@@ -1273,9 +1329,12 @@ impl Vo {
                 // Re-placed whole with this scale: its doubt covers all of it.
                 self.scale_doubt_m = scale_rel * self.path_since_init;
             }
+            // Only claimed positions advance the output's anchor in the map: while the pose
+            // is held back (the scale too doubtful, a frozen picture) the map still follows
+            // the motion, and the first claim after places all of it.
+            self.prev_internal_body = p_int;
         }
         let s = s.unwrap_or(1.0);
-        self.prev_internal_body = p_int;
         let pose = Isometry3::from_parts(Translation3::from(self.out_pos), t_wb.rotation);
         let velocity = match (dt, velocity_ok) {
             (Some(dt), true) if dt > 0.0 => (self.out_pos - self.prev_out_pos) / dt,

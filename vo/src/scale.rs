@@ -72,32 +72,43 @@ impl ScaleEstimator {
 /// respect to the beam (a hovering drone is): each point at least 10° below the plane
 /// orthogonal to the beam has a height h = p·ray, and the floor is the densest cluster of
 /// heights (ties go to the lower surface, i.e. the larger h). The sample is range / h.
+///
+/// A floor spreads both ways across the beam; a horizontal band of a wall in front (a drone
+/// close to a wall sees more wall below its horizon than floor) is a line. A cluster whose
+/// spread across the beam is that of a line is not taken for the floor.
 pub fn scale_sample(
     range_m: f64,
     ray: &Vector3<f64>,
     pts_cam: &[Vector3<f64>],
     min_points: usize,
-    scratch: &mut Vec<f64>,
+    scratch: &mut Vec<[f64; 3]>,
 ) -> Option<f64> {
     scratch.clear();
     let min_cos = (10f64).to_radians().sin();
+    // Two directions across the beam.
+    let e1 = ray
+        .cross(&Vector3::x())
+        .try_normalize(1e-6)
+        .unwrap_or_else(|| ray.cross(&Vector3::y()).normalize());
+    let e2 = ray.cross(&e1);
     let mut dist = 0.0;
     for p in pts_cam {
         let n = p.norm();
         if n > 0.0 && p.dot(ray) / n > min_cos {
-            scratch.push(p.dot(ray));
+            scratch.push([p.dot(ray), p.dot(&e1), p.dot(&e2)]);
             dist += n;
         }
     }
     if scratch.len() < min_points {
         return None;
     }
-    let tol = 0.02 * dist / scratch.len() as f64;
-    scratch.sort_by(f64::total_cmp);
+    let mean_dist = dist / scratch.len() as f64;
+    let tol = 0.02 * mean_dist;
+    scratch.sort_by(|a, b| a[0].total_cmp(&b[0]));
     // Densest window of width 2·tol (two pointers over the sorted heights).
     let (mut best, mut best_n, mut j) = ((0usize, 0usize), 0usize, 0usize);
     for i in 0..scratch.len() {
-        while scratch[i] - scratch[j] > 2.0 * tol {
+        while scratch[i][0] - scratch[j][0] > 2.0 * tol {
             j += 1;
         }
         if i + 1 - j >= best_n {
@@ -109,9 +120,30 @@ pub fn scale_sample(
         return None;
     }
     let cluster = &scratch[best.0..best.1];
-    let h = cluster[cluster.len() / 2];
+    // The narrower spread across the beam (smaller eigenvalue of the 2×2 covariance).
+    let nf = cluster.len() as f64;
+    let (mu, mv) = cluster
+        .iter()
+        .fold((0.0, 0.0), |(a, b), c| (a + c[1] / nf, b + c[2] / nf));
+    let (mut suu, mut svv, mut suv) = (0.0, 0.0, 0.0);
+    for c in cluster {
+        let (u, v) = (c[1] - mu, c[2] - mv);
+        suu += u * u / nf;
+        svv += v * v / nf;
+        suv += u * v / nf;
+    }
+    let half_tr = 0.5 * (suu + svv);
+    let narrow = half_tr - (0.25 * (suu - svv).powi(2) + suv * suv).sqrt();
+    if narrow.max(0.0).sqrt() < MIN_FLOOR_WIDTH * mean_dist {
+        return None;
+    }
+    let h = cluster[cluster.len() / 2][0];
     (h > 0.0).then(|| range_m / h)
 }
+
+/// Least spread (1σ) of a floor cluster across the beam in its narrower direction, as a
+/// fraction of the points' mean distance.
+const MIN_FLOOR_WIDTH: f64 = 0.1;
 
 /// Metric scale from the rangefinder's height above the floor against the map's vertical
 /// coordinate: a drone that climbs (or descends) by Δh metres while its map position moves by
@@ -220,6 +252,14 @@ mod tests {
         let mut scratch = Vec::new();
         let s = scale_sample(1.5, &ray, &pts, 20, &mut scratch).unwrap();
         assert!((s - unit).abs() < 1e-6, "{s}");
+        // Close to a brick wall, the corners below the horizon sit on its mortar lines: a
+        // band of points 0.6 m ahead, 0.9 m below the camera, along the wall. It is level,
+        // dense and below the drone, but a line, not a floor.
+        let wall: Vec<_> = (0..40)
+            .map(|i| Vector3::new(i as f64 * 0.05 - 1.0, 0.9 + 0.002 * (i % 3) as f64, 0.6))
+            .map(|p| p / unit)
+            .collect();
+        assert_eq!(scale_sample(1.5, &ray, &wall, 20, &mut scratch), None);
         let mut est = ScaleEstimator::new(5);
         for v in [0.5, 0.52, 0.49, 3.0, 0.5] {
             est.push(v);

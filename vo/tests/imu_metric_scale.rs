@@ -18,9 +18,9 @@ const G: f64 = 9.80665;
 /// Camera position along its x axis (m) and its second derivative.
 type Path = fn(f64) -> (f64, f64);
 
-/// Sideways swing x = 0.25 (1 − cos 2t): up to 1 m/s², as a drone starting and stopping.
+/// Sideways swing x = 0.4 (1 − cos 2t): up to 1.6 m/s², a brisk drone starting and stopping.
 fn swing(t: f64) -> (f64, f64) {
-    (0.25 * (1.0 - (2.0 * t).cos()), (2.0 * t).cos())
+    (0.4 * (1.0 - (2.0 * t).cos()), 1.6 * (2.0 * t).cos())
 }
 
 /// Sideways at a constant 0.3 m/s.
@@ -61,7 +61,7 @@ fn fly(path: Path, frames: usize) -> Vec<(f64, Option<Vector3<f64>>)> {
             .process(&FrameInput {
                 t_us,
                 image: ImageView::new(&img, W, H, W).unwrap(),
-                range_m: None,
+                range: None,
                 imu: &imu,
             })
             .unwrap();
@@ -73,13 +73,14 @@ fn fly(path: Path, frames: usize) -> Vec<(f64, Option<Vector3<f64>>)> {
 
 #[test]
 fn the_accelerometer_gives_metres_without_a_rangefinder() {
-    let run = fly(swing, 180);
+    let run = fly(swing, 220);
     let first = run
         .iter()
         .position(|(_, p)| p.is_some())
         .unwrap_or_else(|| panic!("never metric"));
-    // A full 2 s window, confirmed by the fit of a second before, once the map exists.
-    assert!(first < 110, "metric only from frame {first}");
+    // A full 2 s window with enough acceleration in it, confirmed by the fit of a second
+    // before.
+    assert!(first < 150, "metric only from frame {first}");
     // The VO world is the camera at the first frame, which is where the path starts; the
     // first claims use a rough scale (re-placed whole when a better one arrives), then the
     // positions settle on the truth.

@@ -64,7 +64,7 @@ fn run_snippet(setup: impl Fn(&mut VoConfig), map_only: bool) -> (usize, usize, 
             .process(&FrameInput {
                 t_us: i as u64 * 100_000,
                 image: view,
-                range_m: None,
+                range: None,
                 imu: &[],
             })
             .unwrap();

@@ -38,7 +38,7 @@ fn step(vo: &mut Vo, i: usize, img: &[u8]) -> VoEstimate {
     vo.process(&FrameInput {
         t_us: i as u64 * 33_333,
         image: ImageView::new(img, W, H, W).unwrap(),
-        range_m: None,
+        range: None,
         imu: &[],
     })
     .unwrap()

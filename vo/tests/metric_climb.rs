@@ -45,7 +45,28 @@ fn range_at(i: usize) -> f32 {
     (FLOOR_Y - pose_at(i).translation.y + noise) as f32
 }
 
-fn run(cfg: VoConfig, with_range: bool) -> Vec<(usize, VoEstimate)> {
+/// How the rangefinder reaches the VO.
+#[derive(Clone, Copy, PartialEq)]
+enum Range {
+    None,
+    /// A reading taken at every frame.
+    EveryFrame,
+    /// A 20 Hz rangefinder: each frame gets the latest reading, stamped with its own time
+    /// (some readings reach two frames, none is fresh at every frame).
+    Held20Hz,
+}
+
+/// The true floor distance at `t_us` (the climb interpolated between frames) with the
+/// deterministic noise of the reading's index.
+fn range_at_time(t_us: u64, k: usize) -> f32 {
+    let f = t_us as f64 / 33_333.0;
+    let (i, a) = (f.floor() as usize, f.fract());
+    let y = pose_at(i).translation.y * (1.0 - a) + pose_at(i + 1).translation.y * a;
+    let noise = [0.01, -0.007, 0.004, -0.01, 0.0][k % 5];
+    (FLOOR_Y - y + noise) as f32
+}
+
+fn run(cfg: VoConfig, range: Range) -> Vec<(usize, VoEstimate)> {
     let mut vo = Vo::new(cfg).unwrap();
     (0..70)
         .map(|i| {
@@ -54,7 +75,21 @@ fn run(cfg: VoConfig, with_range: bool) -> Vec<(usize, VoEstimate)> {
                 .process(&FrameInput {
                     t_us: i as u64 * 33_333,
                     image: ImageView::new(&img, W, H, W).unwrap(),
-                    range_m: with_range.then(|| range_at(i)),
+                    range: match range {
+                        Range::None => None,
+                        Range::EveryFrame => Some(vo::RangeReading {
+                            t_us: i as u64 * 33_333,
+                            metres: range_at(i),
+                        }),
+                        Range::Held20Hz => {
+                            let k = i * 33_333 / 50_000;
+                            let t_us = k as u64 * 50_000;
+                            Some(vo::RangeReading {
+                                t_us,
+                                metres: range_at_time(t_us, k),
+                            })
+                        }
+                    },
                     imu: &[],
                 })
                 .unwrap();
@@ -65,7 +100,17 @@ fn run(cfg: VoConfig, with_range: bool) -> Vec<(usize, VoEstimate)> {
 
 #[test]
 fn every_claimed_position_during_a_climb_is_metric_and_covered() {
-    let est = run(config(), true);
+    check_climb(run(config(), Range::EveryFrame));
+}
+
+/// A rangefinder slower than the camera: each reading is paired with the map's height at its
+/// own time, once (taken as fresh at every frame, a held reading lags the climb).
+#[test]
+fn a_slower_rangefinder_gives_the_same_metres() {
+    check_climb(run(config(), Range::Held20Hz));
+}
+
+fn check_climb(est: Vec<(usize, VoEstimate)>) {
     let mut moving_claims = 0;
     for (i, e) in &est {
         if e.quality == 0 {
@@ -105,7 +150,7 @@ fn every_claimed_position_during_a_climb_is_metric_and_covered() {
 fn without_its_rangefinder_a_metric_vo_claims_no_moving_pose() {
     let mut cfg = config();
     cfg.require_metric_scale = true;
-    for (i, e) in run(cfg, false) {
+    for (i, e) in run(cfg, Range::None) {
         if i >= 12 {
             assert_eq!(e.quality, 0, "frame {i}: claimed {:?}", e.pose.translation);
             assert!(e.pose_covariance[(0, 0)] > 1e3);

@@ -26,7 +26,10 @@ fn step(vo: &mut Vo, i: usize, img: &[u8], range: Option<f32>) -> VoEstimate {
     vo.process(&FrameInput {
         t_us: i as u64 * 33_333,
         image: ImageView::new(img, W, H, W).unwrap(),
-        range_m: range,
+        range: range.map(|metres| vo::RangeReading {
+            t_us: i as u64 * 33_333,
+            metres,
+        }),
         imu: &[],
     })
     .unwrap()
@@ -166,7 +169,7 @@ fn bad_input_is_an_error_not_a_panic() {
     let e = vo.process(&FrameInput {
         t_us: 0,
         image: ImageView::new(&img, W, H, W).unwrap(),
-        range_m: None,
+        range: None,
         imu: &[],
     });
     assert!(matches!(e, Err(vo::VoError::TimeNotIncreasing { .. })));
@@ -174,7 +177,7 @@ fn bad_input_is_an_error_not_a_panic() {
     let e = vo.process(&FrameInput {
         t_us: 10_000_000,
         image: ImageView::new(&other, 64, 64, 64).unwrap(),
-        range_m: None,
+        range: None,
         imu: &[],
     });
     assert!(matches!(e, Err(vo::VoError::FrameSizeChanged { .. })));
@@ -248,7 +251,7 @@ fn a_map_that_disagrees_with_the_gyro_is_never_claimed() {
                 .process(&FrameInput {
                     t_us: i as u64 * 33_333,
                     image: ImageView::new(&render(&pose_at(i), false), W, H, W).unwrap(),
-                    range_m: None,
+                    range: None,
                     imu: &imu,
                 })
                 .unwrap();
