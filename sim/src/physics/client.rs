@@ -107,6 +107,11 @@ impl PhysicsClient {
         let mut child = Command::new(&python)
             .arg("-c")
             .arg(SCRIPT)
+            // numpy's OpenBLAS otherwise starts a worker per core whose threads spin between
+            // calls: 9 % of a lockstep run's CPU on 2 cores, for a child that does no linear
+            // algebra of its own (MuJoCo integrates in C).
+            .env("OPENBLAS_NUM_THREADS", "1")
+            .env("OMP_NUM_THREADS", "1")
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
