@@ -422,7 +422,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                     let range = scene
                         .vo
                         .use_rangefinder
-                        .then(|| step.readings.range.zip(step.readings.range_t_us))
+                        .then_some(step.readings.range)
                         .flatten();
                     cam.begin(scene, t_us, &world_from_body, range, pose)?;
                 }
@@ -736,7 +736,7 @@ impl CameraInLoop {
         scene: &Scenario,
         t_us: u64,
         world_from_body: &Isometry3<f64>,
-        range: Option<(f64, u64)>,
+        range: Option<sim::sensors::RangeReading>,
         truth: Isometry3<f64>,
     ) -> Result<()> {
         let t = t_us as f64 * 1e-6;
@@ -826,9 +826,9 @@ impl CameraInLoop {
             .process(&vo::FrameInput {
                 t_us: f.t_us,
                 image,
-                range: f.range.map(|(metres, t_us)| vo::RangeReading {
-                    t_us,
-                    metres: metres as f32,
+                range: f.range.map(|r| vo::RangeReading {
+                    t_us: r.t_us,
+                    metres: r.metres as f32,
                 }),
                 imu: &f.imu,
             })
@@ -849,7 +849,7 @@ impl CameraInLoop {
 /// A captured frame the renderer is working on.
 struct InFlight {
     t_us: u64,
-    range: Option<(f64, u64)>,
+    range: Option<sim::sensors::RangeReading>,
     /// The IMU samples since the previous frame, up to this one's capture.
     imu: Vec<vo::ImuSample>,
     /// The true body pose at capture.
@@ -1071,8 +1071,14 @@ mod tests {
                 let t_us = (t * 1e6) as u64;
                 let body = sim::camera::level_body([0.0, 0.01 * i as f64, 1.2], 0.0);
                 cam.remember_pose(t_us, body);
-                cam.begin(&scene, t_us, &body, Some((1.2, t_us)), body)
-                    .unwrap();
+                cam.begin(
+                    &scene,
+                    t_us,
+                    &body,
+                    Some(sim::sensors::RangeReading { metres: 1.2, t_us }),
+                    body,
+                )
+                .unwrap();
                 cam.finish(&mut rec).unwrap();
                 (cam.last.clone(), cam.vo.config().camera, cam.model)
             })

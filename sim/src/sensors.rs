@@ -134,9 +134,15 @@ pub struct Rangefinder {
     dropouts: Vec<(f64, Option<f64>)>,
     period_us: u64,
     next_us: u64,
-    held: Option<f64>,
-    /// When the held reading was taken.
-    held_us: u64,
+    held: Option<RangeReading>,
+}
+
+/// A rangefinder reading and when the sensor took it (readings are held between its own
+/// samples, so the same reading can serve several steps).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeReading {
+    pub metres: f64,
+    pub t_us: u64,
 }
 
 impl Rangefinder {
@@ -162,13 +168,12 @@ impl Rangefinder {
             period_us,
             next_us: 0,
             held: None,
-            held_us: 0,
         }
     }
 
     /// The reading at `t_us` given the true distance along the sensor's axis (`None`:
     /// nothing in the way). `None` when out of range or dropped out.
-    pub fn sample(&mut self, t_us: u64, truth: Option<f64>) -> Option<f64> {
+    pub fn sample(&mut self, t_us: u64, truth: Option<f64>) -> Option<RangeReading> {
         let t = t_us as f64 * 1e-6;
         if self
             .dropouts
@@ -180,21 +185,14 @@ impl Rangefinder {
         }
         if t_us >= self.next_us {
             self.next_us = t_us - t_us % self.period_us + self.period_us;
-            self.held_us = t_us;
             let noise: f64 = self.rng.sample(StandardNormal);
             self.held = truth.and_then(|r| {
                 let r = r + noise * self.cfg.noise as f64;
                 let (lo, hi) = (self.cfg.min_range as f64, self.cfg.max_range as f64);
-                (r >= lo && r <= hi).then_some(r)
+                (r >= lo && r <= hi).then_some(RangeReading { metres: r, t_us })
             });
         }
         self.held
-    }
-
-    /// When the reading [`Rangefinder::sample`] last returned was taken (it holds readings
-    /// between its own samples, so the same reading can serve several steps).
-    pub fn reading_us(&self) -> u64 {
-        self.held_us
     }
 
     pub fn max_range(&self) -> f64 {
@@ -207,9 +205,7 @@ impl Rangefinder {
 pub struct Readings {
     pub imu: ImuSample,
     /// The rangefinder's reading; `None` when out of range, dropped out, or there is none.
-    pub range: Option<f64>,
-    /// When that reading was taken (µs; readings are held between the sensor's samples).
-    pub range_t_us: Option<u64>,
+    pub range: Option<RangeReading>,
 }
 
 /// Every sensor of a scene's vehicle except the camera.
@@ -243,18 +239,11 @@ impl Sensors {
         let imu = self
             .imu
             .sample(state.t_us, dt, state.angular_velocity, state.specific_force);
-        let (range, range_t_us) = match self.rangefinder.as_mut() {
-            Some(r) => {
-                let v = r.sample(state.t_us, state.range);
-                (v, v.map(|_| r.reading_us()))
-            }
-            None => (None, None),
-        };
-        Readings {
-            imu,
-            range,
-            range_t_us,
-        }
+        let range = self
+            .rangefinder
+            .as_mut()
+            .and_then(|r| r.sample(state.t_us, state.range));
+        Readings { imu, range }
     }
 }
 
@@ -349,11 +338,11 @@ mod tests {
             duration: Some(0.5),
         };
         let mut r = Rangefinder::new(&cfg, &[drop], 3);
-        let first = r.sample(0, Some(1.0)).unwrap();
+        let first = r.sample(0, Some(1.0)).unwrap().metres;
         assert!((first - 1.0).abs() < 0.05);
         // Held until the next 50 ms tick, even though the truth changed.
-        assert_eq!(r.sample(10_000, Some(2.0)), Some(first));
-        let next = r.sample(50_000, Some(2.0)).unwrap();
+        assert_eq!(r.sample(10_000, Some(2.0)).map(|r| r.metres), Some(first));
+        let next = r.sample(50_000, Some(2.0)).unwrap().metres;
         assert!((next - 2.0).abs() < 0.05);
         assert_eq!(r.sample(100_000, Some(5.0)), None, "beyond max range");
         assert_eq!(r.sample(150_000, None), None, "nothing below");

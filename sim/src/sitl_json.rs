@@ -148,7 +148,7 @@ impl JsonState {
             position: frames::enu_to_ned(state.position - home),
             velocity: frames::enu_to_ned(state.velocity),
             quaternion: frames::quat_wxyz(&frames::att_enu_flu_to_ned_frd(state.attitude)),
-            rng_1: has_rng.then(|| readings.range.unwrap_or(-1.0)),
+            rng_1: has_rng.then(|| readings.range.map_or(-1.0, |r| r.metres)),
         }
     }
 
