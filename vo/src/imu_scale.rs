@@ -15,7 +15,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 
-use crate::pipeline::ImuSample;
+use crate::pipeline::{ImuSample, for_each_held};
 
 /// Standard gravity, m/s².
 const G: f64 = 9.80665;
@@ -56,8 +56,6 @@ pub struct ImuScale {
     start: Option<Vector3<f64>>,
     steps: VecDeque<Step>,
     last: Option<Anchor>,
-    /// The last (gyro, accel) before the next batch: it holds until that batch's first sample.
-    held: Option<ImuSample>,
     /// Recent fits of this map: (time, scale, relative 1σ).
     fits: VecDeque<(u64, f64, f64)>,
 }
@@ -70,7 +68,6 @@ impl ImuScale {
             start: None,
             steps: VecDeque::new(),
             last: None,
-            held: None,
             fits: VecDeque::new(),
         }
     }
@@ -105,20 +102,18 @@ impl ImuScale {
         ((s / s0).ln().abs() <= tol).then_some((s, rel.max(rel0)))
     }
 
-    /// One frame: its capture time, the IMU samples since the previous frame, and — where the
-    /// map placed the body — its rotation world ← body and position (units). `up` is the VO
+    /// One frame: its capture time, the IMU samples since the previous frame and the last
+    /// sample before them (`held`, which holds until the batch's first), and — where the map
+    /// placed the body — its rotation world ← body and position (units). `up` is the VO
     /// world's up (unit). A frame without a pose breaks the window.
     pub fn observe(
         &mut self,
         t_us: u64,
         imu: &[ImuSample],
+        held: Option<ImuSample>,
         pose: Option<(Matrix3<f64>, Vector3<f64>)>,
         up: &Vector3<f64>,
     ) {
-        let held = self.held;
-        if let Some(s) = imu.last() {
-            self.held = Some(*s);
-        }
         let Some((r_wb, x)) = pose else {
             self.clear();
             return;
@@ -153,9 +148,9 @@ impl ImuScale {
     /// frames and the motion in it pins the scale down.
     ///
     /// The map's positions are the noisy side, so they are the regressand:
-    /// `x_k − x_0 = λ P_k + u T_k + ½ e T_k²` with λ = 1/s. Fitting the other way round (IMU on map) puts the
-    /// map's noise in the regressor and biases `s` toward zero — by half and more on a level
-    /// leg, where the vertical carries only noise.
+    /// `x_k − x_0 = λ P_k + u T_k + ½ e T_k²` with λ = 1/s. Fitting the other way round (IMU
+    /// on map) puts the map's noise in the regressor and biases `s` toward zero — by half and
+    /// more on a level leg, where the vertical carries only noise.
     pub fn estimate(&self) -> Option<(f64, f64)> {
         let x0 = self.start?;
         // Only a full window: a map's first second is its worst.
@@ -213,8 +208,8 @@ impl ImuScale {
 }
 
 /// World-frame velocity change and displacement from rest over (`a.t_us`, `to_us`]: each
-/// sample's rates hold until the next, `held` covers the start; the rotation starts at the
-/// map's and follows the gyro.
+/// sample's rates hold until the next, `held` covers the start ([`for_each_held`]); the
+/// rotation starts at the map's and follows the gyro.
 fn integrate(
     imu: &[ImuSample],
     held: Option<ImuSample>,
@@ -222,12 +217,9 @@ fn integrate(
     to_us: u64,
     gravity: &Vector3<f64>,
 ) -> (Vector3<f64>, Vector3<f64>, Rotation3<f64>) {
-    let mut cur = held.or_else(|| imu.first().copied()).expect("a sample");
     let mut r = a.r_wb;
     let (mut v, mut p) = (Vector3::zeros(), Vector3::zeros());
-    let mut t = a.t_us;
-    let mut step = |cur: &ImuSample, until: u64, t: &mut u64| {
-        let h = (until - *t) as f64 * 1e-6;
+    for_each_held(imu, held, (a.t_us, to_us), |cur, h| {
         if h <= 0.0 {
             return;
         }
@@ -236,14 +228,7 @@ fn integrate(
         p += v * h + 0.5 * acc * h * h;
         v += acc * h;
         r = r * half * half;
-        *t = until;
-    };
-    for s in imu {
-        let ts = s.t_us.clamp(t, to_us);
-        step(&cur, ts, &mut t);
-        cur = *s;
-    }
-    step(&cur, to_us, &mut t);
+    });
     (v, p, r)
 }
 
@@ -259,6 +244,7 @@ mod tests {
         let mut imu_t = 0u64;
         let frame_us = 33_333u64;
         let mut t_us = 0u64;
+        let mut held = None;
         while (t_us as f64) * 1e-6 < secs {
             let mut batch = Vec::new();
             while imu_t <= t_us {
@@ -271,7 +257,8 @@ mod tests {
                 imu_t += 2_500;
             }
             let x = Vector3::new(pos(t_us as f64 * 1e-6) / unit, 0.0, 0.0);
-            est.observe(t_us, &batch, Some((Matrix3::identity(), x)), &up);
+            est.observe(t_us, &batch, held, Some((Matrix3::identity(), x)), &up);
+            held = batch.last().copied().or(held);
             t_us += frame_us;
         }
         est

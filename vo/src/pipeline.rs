@@ -345,13 +345,10 @@ pub struct Vo {
     scale_doubt_m: f64,
     rot_var: f64,
     lm_at_kf: usize,
-    /// The rotation-compensated parallax of the last keyframe, radians.
-    kf_parallax: f64,
     /// Tracks right after the last keyframe's detection: what this view can hold.
     tracks_at_kf: usize,
     /// Capture time of the last keyframe.
     kf_t_us: u64,
-    /// This frame's rangefinder reading, metres.
     /// This frame's rangefinder reading (metres, time) when it is new since the last frame.
     cur_range: Option<(f64, u64)>,
     /// The body's map height and time at the last tracked frame (to place a reading taken
@@ -386,7 +383,7 @@ pub struct Vo {
     gyro_since_ref: GyroSince,
     gyro_since_kf: GyroSince,
     /// The last gyro rate of the previous frame's IMU batch (holds until the next sample).
-    held_gyro: Option<[f64; 3]>,
+    held_imu: Option<ImuSample>,
     /// Frames since the initialisation reference was (re)taken.
     frames_since_ref: u32,
     window: KeyframeWindow,
@@ -432,7 +429,6 @@ impl Vo {
             scale_doubt_m: 0.0,
             rot_var: 0.0,
             lm_at_kf: 0,
-            kf_parallax: 0.0,
             tracks_at_kf: 0,
             kf_t_us: 0,
             cur_range: None,
@@ -452,7 +448,7 @@ impl Vo {
             rot_prior: None,
             gyro_since_ref: GyroSince::default(),
             gyro_since_kf: GyroSince::default(),
-            held_gyro: None,
+            held_imu: None,
             frames_since_ref: STILL_MIN_REF_FRAMES,
             window: KeyframeWindow::new(cfg.local_ba_keyframes),
             cfg,
@@ -523,9 +519,9 @@ impl Vo {
         self.cur.build(&f.image);
         self.frames_since_ref = self.frames_since_ref.saturating_add(1);
         self.features.begin_frame(&self.cur);
-        let held_before = self.held_gyro;
+        let held_before = self.held_imu;
         if let Some(s) = f.imu.last() {
-            self.held_gyro = Some(s.gyro);
+            self.held_imu = Some(*s);
         }
         if self.has_prev {
             self.frozen_frames = if frame_identical(&self.prev, &self.cur) {
@@ -555,6 +551,8 @@ impl Vo {
 
         let mut info: Option<Matrix6<f64>> = None;
         let mut keyframe = false;
+        // The rotation-compensated parallax of a keyframe made from the tracked map.
+        let mut kf_parallax = None;
         match self.state {
             TrackingState::Tracking => match self.track_pose() {
                 // A map that turns the camera where the gyro says it did not is a wrong map
@@ -563,7 +561,8 @@ impl Vo {
                 Some(_) if !self.gyro_agrees_since_keyframe() => self.lose(),
                 Some(h) => {
                     info = Some(h);
-                    keyframe = self.maybe_keyframe();
+                    kf_parallax = self.maybe_keyframe();
+                    keyframe = kf_parallax.is_some();
                     if let Some((r, _)) = self.cur_range {
                         self.scale_from_range(r);
                     }
@@ -588,9 +587,10 @@ impl Vo {
         }
         let body = info.is_some().then(|| self.body_in_world(&self.pose));
         let up = self.up_world();
-        self.imu_scale.observe(f.t_us, f.imu, body, &up);
-        if info.is_some() {
-            self.update_scale(keyframe);
+        self.imu_scale
+            .observe(f.t_us, f.imu, held_before, body, &up);
+        if let Some(body) = body {
+            self.update_scale(kf_parallax, body, &up);
         }
         let still = info.is_none() && self.stationary_before_init();
         std::mem::swap(&mut self.prev, &mut self.cur);
@@ -946,9 +946,9 @@ impl Vo {
         self.heights_since_init = 0;
         self.prev_height = None;
         if let Some((r, at)) = self.init_ref_range {
-            self.push_height(&reference, r, at, at);
+            let up = self.up_world();
+            self.push_height(self.body_in_world(&reference), &up, r, at, at);
         }
-        self.kf_parallax = 0.0;
         self.new_keyframe();
         true
     }
@@ -1041,7 +1041,8 @@ impl Vo {
 
     /// Keyframe policy: enough rotation-compensated parallax since the last keyframe, or the
     /// map thinning out. At a keyframe: triangulate new points, then detect new features.
-    fn maybe_keyframe(&mut self) -> bool {
+    /// Returns the keyframe's parallax (radians) when one was made.
+    fn maybe_keyframe(&mut self) -> Option<f64> {
         let r_rel = self.pose.r * self.kf_pose.r.transpose();
         let mut par: Vec<f64> = self
             .tracks
@@ -1076,11 +1077,10 @@ impl Vo {
             || (poor && p > tri_half && since_kf_us >= POOR_VIEW_KEYFRAME_US)
             || n_lm < 2 * self.cfg.min_inliers;
         if !want {
-            return false;
+            return None;
         }
-        self.kf_parallax = p;
         self.new_keyframe();
-        true
+        Some(p)
     }
 
     fn new_keyframe(&mut self) {
@@ -1223,36 +1223,47 @@ impl Vo {
     /// on the vertical (floor level), against the body's height in map units — at the
     /// reading's time `at_us`, interpolated from the last tracked frame's height when the
     /// reading fell between that frame and this pose's time `t_us`.
-    fn push_height(&mut self, p: &PoseCw, range: f64, at_us: u64, t_us: u64) {
+    fn push_height(
+        &mut self,
+        (r_wb, c): (Matrix3<f64>, Vector3<f64>),
+        up: &Vector3<f64>,
+        range: f64,
+        at_us: u64,
+        t_us: u64,
+    ) {
         self.heights_since_init += 1;
-        let (r_wb, c) = self.body_in_world(p);
-        let up = self.up_world();
-        let mut z = c.dot(&up);
+        let mut z = c.dot(up);
         if let Some((t0, z0)) = self.prev_height
             && t0 < at_us
             && at_us < t_us
         {
             z = z0 + (z - z0) * (at_us - t0) as f64 / (t_us - t0) as f64;
         }
-        let cos = -(r_wb * self.cfg.rangefinder_dir_body).dot(&up);
+        let cos = -(r_wb * self.cfg.rangefinder_dir_body).dot(up);
         if cos > 0.7 {
             self.heights.push(z, range * cos);
         }
     }
 
-    /// After a tracked pose: add this frame's height pair and adopt a scale fit when it is
-    /// more certain than the one in use (whose doubt grows with every keyframe).
-    fn update_scale(&mut self, keyframe: bool) {
-        let p = self.pose;
+    /// After a tracked pose (`body` in the world whose up is `up`): add this frame's height
+    /// pair and adopt a scale fit when it is more certain than the one in use (whose doubt
+    /// grows with every keyframe, by its parallax `kf_parallax` against the keyframe threshold).
+    fn update_scale(
+        &mut self,
+        kf_parallax: Option<f64>,
+        body: (Matrix3<f64>, Vector3<f64>),
+        up: &Vector3<f64>,
+    ) {
         let now = self.last_t.unwrap_or(0);
         if let Some((r, at)) = self.cur_range {
-            self.push_height(&p, r, at, now);
+            self.push_height(body, up, r, at, now);
         }
-        let z = self.body_in_world(&p).1.dot(&self.up_world());
-        self.prev_height = Some((now, z));
-        if keyframe && self.scale_fit.is_some() {
+        self.prev_height = Some((now, body.1.dot(up)));
+        if let Some(p) = kf_parallax
+            && self.scale_fit.is_some()
+        {
             let full = self.deg(self.cfg.keyframe_parallax_deg);
-            self.keyframes_since_fit += (self.kf_parallax / full).min(1.0);
+            self.keyframes_since_fit += (p / full).min(1.0);
         }
         let current = self
             .scale_fit
@@ -1432,31 +1443,47 @@ impl Vo {
 
 /// Rotation of camera bearings from the frame at `from_us` to the one at `to_us` (`f_cur = R
 /// f_prev` for a distant point), integrated from the gyro over the whole interval: each
-/// sample's rate holds until the next, `held` (the last rate before this batch) covers the
+/// sample's rate holds until the next, `held` (the last sample before this batch) covers the
 /// start. Integrating only between the batch's own samples would miss one IMU period per
 /// frame — a tenth of every turn at 400 Hz and 30 frames per second. `None` without samples.
 pub fn predict_camera_rotation(
     imu: &[ImuSample],
     (from_us, to_us): (u64, u64),
-    held: Option<[f64; 3]>,
+    held: Option<ImuSample>,
     body_from_camera: &Isometry3<f64>,
 ) -> Option<Rotation3<f64>> {
-    let mut rate = held.or_else(|| imu.first().map(|s| s.gyro))?;
-    if to_us <= from_us {
+    if (held.is_none() && imu.is_empty()) || to_us <= from_us {
         return None;
     }
     let mut r_b = Rotation3::identity(); // body_prev ← body_cur
-    let mut t = from_us;
-    for s in imu {
-        let ts = s.t_us.clamp(t, to_us);
-        r_b *= Rotation3::new(Vector3::from(rate) * ((ts - t) as f64 * 1e-6));
-        t = ts;
-        rate = s.gyro;
-    }
-    r_b *= Rotation3::new(Vector3::from(rate) * ((to_us - t) as f64 * 1e-6));
+    for_each_held(imu, held, (from_us, to_us), |s, h| {
+        r_b *= Rotation3::new(Vector3::from(s.gyro) * h);
+    });
     let r_bc = body_from_camera.rotation.to_rotation_matrix();
     // cam_cur ← cam_prev = R_cb · (body_prev ← body_cur)ᵀ · R_bc.
     Some(r_bc.inverse() * r_b.inverse() * r_bc)
+}
+
+/// Splits (`from_us`, `to_us`] (`from_us < to_us`) into the spans over which one IMU sample
+/// holds — each sample until the next, `held` (the last sample before this batch, else the
+/// batch's first) before the first — and calls `f(sample, seconds)` for each, in order.
+pub(crate) fn for_each_held(
+    imu: &[ImuSample],
+    held: Option<ImuSample>,
+    (from_us, to_us): (u64, u64),
+    mut f: impl FnMut(&ImuSample, f64),
+) {
+    let Some(mut cur) = held.or_else(|| imu.first().copied()) else {
+        return;
+    };
+    let mut t = from_us;
+    for s in imu {
+        let ts = s.t_us.clamp(t, to_us);
+        f(&cur, (ts - t) as f64 * 1e-6);
+        t = ts;
+        cur = *s;
+    }
+    f(&cur, (to_us - t) as f64 * 1e-6);
 }
 
 /// Camera rotation (cam_now ← cam_then) integrated from the gyro since a reference frame.
@@ -1566,7 +1593,7 @@ mod tests {
         // A batch that starts and ends inside the frame interval (samples at 2…8 ms): the
         // previous batch's rate covers the start, the last sample's the end.
         let inner = &imu[2..9];
-        let rc = predict_camera_rotation(inner, (0, 10_000), Some([0.0, 0.0, 10.0]), &t_bc);
+        let rc = predict_camera_rotation(inner, (0, 10_000), Some(imu[1]), &t_bc);
         check(ahead(rc.unwrap()));
         assert!(predict_camera_rotation(&[], (0, 10_000), None, &t_bc).is_none());
     }
