@@ -1,10 +1,15 @@
 """The physics child: MuJoCo integrates the quadrotor in lockstep with the bench.
 
-The bench (sim::physics::client) starts this with the venv's interpreter and speaks a fixed-size
-little-endian binary protocol over stdin/stdout, one request and one reply per step, so that a
-round trip costs a few microseconds. Nothing is copied per step: readv scatters each request
-straight into MuJoCo's ctrl and xfrc_applied, writev gathers each reply straight from qpos,
-qvel and sensordata.
+The bench (sim::physics::client) starts this with the venv's interpreter. The handshake goes
+over stdin/stdout; then each step's fixed-size little-endian request and reply go through a
+shared memory page (sim::physics::mailbox, descriptor in $VOBENCH_PHYSICS_SHM_FD), so that a
+round trip needs no system call: each side posts its message, bumps a sequence number, and
+the other spins on it for $VOBENCH_PHYSICS_SPIN_US (yielding the core) before it sleeps on its
+pipe with its "sleeping" flag raised; the sender then writes one wake-up byte to that pipe.
+Each sleep lasts at most 1 ms (a flag raised just as the other side looked can be missed).
+
+Mailbox layout (bytes): 0 u32 request seq (bench), 64 u32 reply seq (child), 128 u32 child
+sleeping, 192 u32 bench sleeping, 256 request, 512 reply.
 
 Handshake (bench -> child): b"VOPH", u32 version, u32 xml_len, xml (MJCF, UTF-8).
 Handshake (child -> bench): b"VOPH", u32 version, u32 ngeom, u32 nbody, u32 nsensordata,
@@ -26,11 +31,15 @@ Errors go to stderr and end the process with a non-zero status; the bench report
 stderr lines. End of input ends the process quietly (the bench went away: no orphan).
 """
 
+import mmap
 import os
+import platform
+import select
 import struct
 import sys
+import time
 
-VERSION = 1
+VERSION = 2
 MAGIC = b"VOPH"
 REQ_SIZE = 112
 REP_SIZE = 176
@@ -107,46 +116,58 @@ def main():
     opt = m.opt
     step = mujoco.mj_step
 
-    # Scatter each request straight into MuJoCo's ctrl and xfrc_applied, gather each reply
-    # straight from qpos, qvel and sensordata: one readv and one writev per step, no copies.
-    head = bytearray(16)  # u32 op, u32 nsub, f64 dt (or the first SET_STATE value)
-    # memoryview casts index to plain Python ints and floats (cheaper than numpy scalars).
-    head_u32 = memoryview(head)[0:8].cast("I")
-    head_f64 = memoryview(head)[8:16].cast("d")
-    pad = bytearray(16)
-    req_bufs = [head, memoryview(ctrl).cast("B"), memoryview(xfrc).cast("B"), pad]
-    assert sum(len(memoryview(b)) for b in req_bufs) == REQ_SIZE
-
-    time_out = np.zeros(1)
-    time_mv = memoryview(time_out)
-    contact_out = np.array([0, -1], dtype=np.int32)
-    rep_bufs = [time_out, qpos, qvel, sens, contact_out]
-    assert sum(a.nbytes for a in rep_bufs) == REP_SIZE
-    in_fd = raw_in.fileno()
-    readv, writev = os.readv, os.writev
+    shm = mmap.mmap(int(os.environ["VOBENCH_PHYSICS_SHM_FD"]), 4096)
+    words = memoryview(shm).cast("I")  # u32 view: [0] req seq, [16] rep seq, [32], [48] flags
+    REQ_SEQ, REP_SEQ, CHILD_SLEEPING, BENCH_SLEEPING = 0, 16, 32, 48
+    req = np.frombuffer(shm, dtype=np.uint8, count=REQ_SIZE, offset=256)
+    req_u32 = req[0:8].view(np.uint32)
+    req_f64 = req[8:].view(np.float64)  # dt (or the first SET_STATE value), ctrl, xfrc, pad
+    rep = np.frombuffer(shm, dtype=np.uint8, count=REP_SIZE, offset=512)
+    rep_f64 = rep[0:168].view(np.float64)  # time, qpos, qvel, sensordata
+    rep_i32 = rep[168:176].view(np.int32)  # contact mask, deepest geom
+    # Spinning relies on x86's ordered stores; elsewhere every hand-over sleeps on the pipe.
+    spin_s = int(os.environ.get("VOBENCH_PHYSICS_SPIN_US", "0")) * 1e-6
+    if platform.machine() not in ("x86_64", "AMD64"):
+        spin_s = 0.0
+    in_fd, out_fd_ = raw_in.fileno(), out_fd
+    poller = select.poll()
+    poller.register(in_fd, select.POLLIN)
+    clock, yield_now = time.perf_counter, os.sched_yield
+    contact_mask, contact_geom = 0, -1
     h_now = opt.timestep
+    seq = 0
 
     while True:
-        n = readv(in_fd, req_bufs)
-        if n != REQ_SIZE:
-            if n == 0 or not finish_short_read(raw_in, req_bufs, n):
-                return 0
-        op = head_u32[0]
+        # Wait for the next request: spin, then sleep on stdin with our flag raised.
+        if words[REQ_SEQ] == seq:
+            until = clock() + spin_s
+            while words[REQ_SEQ] == seq and clock() < until:
+                yield_now()
+            if words[REQ_SEQ] == seq:
+                words[CHILD_SLEEPING] = 1
+                while words[REQ_SEQ] == seq:
+                    if poller.poll(1) and not os.read(in_fd, 64):
+                        return 0  # the bench went away
+                words[CHILD_SLEEPING] = 0
+        seq = words[REQ_SEQ]
+        op = int(req_u32[0])
         if op == OP_STEP:
-            nsub = head_u32[1] or 1
-            h = head_f64[0] / nsub
+            nsub = int(req_u32[1]) or 1
+            dt = float(req_f64[0])
+            h = dt / nsub
             if h != h_now:
                 if not h > 0.0:
-                    sys.stderr.write(f"physics.py: step dt must be > 0, got {head_f64[0]}\n")
+                    sys.stderr.write(f"physics.py: step dt must be > 0, got {dt}\n")
                     return 4
                 opt.timestep = h_now = h
+            ctrl[:] = req_f64[1:5]
+            xfrc[:] = req_f64[5:11]
             step(m, d, nsub)
         elif op == OP_SET_STATE:
-            # The payload landed in ctrl/xfrc: take it out, then clear the forces.
-            pay = np.concatenate([[head_f64[0]], ctrl, xfrc, np.frombuffer(pad, dtype=np.float64)])
+            pay = req_f64.copy()
             ctrl[:] = 0.0
             xfrc[:] = 0.0
-            if head_u32[1] & 1:  # a restart: time 0, no forces, no warm start
+            if req_u32[1] & 1:  # a restart: time 0, no forces, no warm start
                 mujoco.mj_resetData(m, d)
             qpos[0:7] = pay[0:7]
             qvel[0:6] = pay[7:13]
@@ -157,7 +178,6 @@ def main():
             sys.stderr.write(f"physics.py: unknown op {op}\n")
             return 4
 
-        time_mv[0] = d.time
         ncon = d.ncon
         if ncon:
             mask, deepest, best = 0, -1, 1e9
@@ -170,32 +190,19 @@ def main():
                 mask |= 1 << int(geom_group[other])
                 if con.dist[k] < best:
                     best, deepest = con.dist[k], int(other)
-            contact_out[0] = mask
-            contact_out[1] = deepest
-        elif contact_out[1] != -1:
-            contact_out[0] = 0
-            contact_out[1] = -1
-        if writev(out_fd, rep_bufs) != REP_SIZE:
-            sys.stderr.write("physics.py: short write of a reply\n")
-            return 5
+            contact_mask, contact_geom = mask, deepest
+        else:
+            contact_mask, contact_geom = 0, -1
+        rep_f64[0] = d.time
+        rep_f64[1:8] = qpos
+        rep_f64[8:14] = qvel
+        rep_f64[14:21] = sens
+        rep_i32[0] = contact_mask
+        rep_i32[1] = contact_geom
+        words[REP_SEQ] = seq  # after the reply: x86 keeps stores in order
+        if words[BENCH_SLEEPING]:
+            os.write(out_fd_, b"\x01")
 
-
-def finish_short_read(raw, bufs, n):
-    """A request split across reads (rare on a pipe): read the rest and scatter it."""
-    total = sum(len(memoryview(b).cast("B")) for b in bufs)
-    rest = bytearray(total - n)
-    if not read_exact(raw, memoryview(rest), len(rest)):
-        return False
-    data = bytearray()
-    for b in bufs:
-        data += memoryview(b).cast("B")
-    data[n:] = rest
-    off = 0
-    for b in bufs:
-        v = memoryview(b).cast("B")
-        v[:] = data[off:off + len(v)]
-        off += len(v)
-    return True
 
 if __name__ == "__main__":
     try:

@@ -160,3 +160,43 @@ fn the_handshake_reports_mujoco_4() {
     // The world's solids plus the drone's frame, collision hull and four rotors.
     assert_eq!(hello.ngeom as usize, world.solids.len() + 6);
 }
+
+/// Both ways a reply can reach the bench (spinning on the shared page, or asleep on the pipe
+/// and woken by a byte) give the same flight, and the sleeping way is really woken: its sleep
+/// slices seldom run out (were the wake-up byte lost, every one would).
+#[test]
+fn the_sleeping_hand_over_is_woken_and_flies_the_same_as_the_spinning_one() {
+    use sim::physics::{PhysicsOptions, Pose, Quad};
+    let s = room("", "");
+    let fly = |spin: Duration| {
+        let opts = PhysicsOptions {
+            start: Some(Pose::level(nalgebra::Vector3::new(0.0, 0.0, 1.5), 0.0)),
+            child: ChildOptions {
+                spin,
+                ..ChildOptions::default()
+            },
+            ..PhysicsOptions::default()
+        };
+        let mut q = Quad::for_scenario(&s, &opts).unwrap();
+        let h = q.hover_pwm();
+        q.motors_mut().settle([h; 4]);
+        let mut path = Vec::new();
+        for i in 0..400 {
+            let pwm = h + if i % 100 < 50 { 40.0 } else { -40.0 };
+            path.push(q.step([pwm; 4], FRAME_US).unwrap().position);
+        }
+        (path, q.handovers())
+    };
+    let (asleep, a) = fly(Duration::ZERO);
+    assert_eq!(a.spun, 0, "{a:?}");
+    assert_eq!(a.slept, 401, "{a:?}"); // the start's state request, then 400 steps
+    assert!(
+        a.slices_expired * 4 < a.slept,
+        "wake-up bytes are not waking the bench: {a:?}"
+    );
+    let (spinning, b) = fly(Duration::from_millis(5));
+    if cfg!(target_arch = "x86_64") {
+        assert!(b.spun > 0, "{b:?}");
+    }
+    assert_eq!(asleep, spinning);
+}

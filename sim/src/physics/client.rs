@@ -1,21 +1,24 @@
-//! The physics child process: `physics.py` run by the venv's Python, driven in lockstep over
-//! its stdin/stdout pipes.
+//! The physics child process: `physics.py` run by the venv's Python, driven in lockstep: the
+//! handshake over its stdin/stdout pipes, then each step through the shared [`Mailbox`] page,
+//! the pipes carrying only wake-up bytes and end of file.
 //!
-//! Every read waits at most a timeout (poll(2) on the pipe), so a child that hangs is killed
-//! and reported; a child that dies is noticed at once (its stdout closes) and reported with
-//! its exit status and its last stderr lines, which a thread keeps. Dropping the client kills
-//! the child and reaps it: no orphan, no zombie. Should the bench itself die, the child reads
-//! end of input and exits.
+//! Every wait has a timeout (poll(2) on the pipe), so a child that hangs is killed and
+//! reported; a child that dies is noticed within a sleep slice (its stdout closes) and
+//! reported with its exit status and its last stderr lines, which a thread keeps. Dropping
+//! the client kills the child and reaps it: no orphan, no zombie. Should the bench itself die,
+//! the child reads end of input and exits.
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
 use std::os::fd::AsRawFd;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
 use super::PhysicsError;
+use super::mailbox::{self, Mailbox};
 use super::protocol::{self, HELLO_FIXED, Hello, REP_SIZE, REQ_SIZE, Reply, Request};
 
 /// The child program, embedded so the bench binary runs from anywhere.
@@ -33,6 +36,10 @@ pub struct ChildOptions {
     pub handshake_timeout: Duration,
     /// Longest wait for one step's reply.
     pub step_timeout: Duration,
+    /// How long each side spins on the mailbox before it sleeps on its pipe (zero: every
+    /// hand-over sleeps and is woken, as over a pipe). Default: `VOBENCH_PHYSICS_SPIN_US`, else
+    /// 300 µs; always zero off x86-64.
+    pub spin: Duration,
 }
 
 impl Default for ChildOptions {
@@ -41,6 +48,7 @@ impl Default for ChildOptions {
             python: None,
             handshake_timeout: Duration::from_secs(30),
             step_timeout: Duration::from_secs(5),
+            spin: mailbox::spin_budget(),
         }
     }
 }
@@ -67,6 +75,18 @@ pub fn find_python() -> Result<PathBuf, PhysicsError> {
     }
 }
 
+/// How the replies of a client's steps reached it, counted (see [`super::mailbox`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Handovers {
+    /// Replies seen while spinning.
+    pub spun: u64,
+    /// Replies waited for asleep on the pipe.
+    pub slept: u64,
+    /// Sleep slices that ran out without a wake-up byte (a flag raised just as the child
+    /// looked; each costs up to [`super::mailbox::SLEEP_SLICE`]).
+    pub slices_expired: u64,
+}
+
 /// A running physics child.
 pub struct PhysicsClient {
     child: Child,
@@ -78,6 +98,12 @@ pub struct PhysicsClient {
     hello: Hello,
     req: [u8; REQ_SIZE],
     rep: [u8; REP_SIZE],
+    mailbox: Mailbox,
+    /// Sequence number of the last request posted.
+    seq: u32,
+    /// How long to spin for a reply before sleeping on the pipe.
+    spin: Duration,
+    handovers: Handovers,
     /// Set once the child failed: every later call repeats the error instead of waiting.
     dead: Option<String>,
 }
@@ -104,9 +130,33 @@ impl PhysicsClient {
             }
             None => find_python()?,
         };
-        let mut child = Command::new(&python)
+        let spawn_err = |e: std::io::Error| PhysicsError::Spawn {
+            python: python.clone(),
+            source: e,
+        };
+        let mailbox = Mailbox::new().map_err(spawn_err)?;
+        let shm_fd = mailbox.raw_fd();
+        let spin = if mailbox::CAN_SPIN {
+            opts.spin
+        } else {
+            Duration::ZERO
+        };
+        let mut cmd = Command::new(&python);
+        // SAFETY: between fork and exec only fcntl(2), which is async-signal-safe, runs: it
+        // lets this one child (not the bench's other children) inherit the mailbox.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::fcntl(shm_fd, libc::F_SETFD, 0) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        let mut child = cmd
             .arg("-c")
             .arg(SCRIPT)
+            .env(mailbox::FD_ENV, shm_fd.to_string())
+            .env(mailbox::SPIN_ENV, spin.as_micros().to_string())
             // numpy's OpenBLAS otherwise starts a worker per core whose threads spin between
             // calls: 9 % of a lockstep run's CPU on 2 cores, for a child that does no linear
             // algebra of its own (MuJoCo integrates in C).
@@ -116,10 +166,7 @@ impl PhysicsClient {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .map_err(|e| PhysicsError::Spawn {
-                python: python.clone(),
-                source: e,
-            })?;
+            .map_err(spawn_err)?;
         let stdin = child.stdin.take().expect("piped stdin");
         let stdout = child.stdout.take().expect("piped stdout");
         let stderr = child.stderr.take().expect("piped stderr");
@@ -163,6 +210,10 @@ impl PhysicsClient {
             },
             req: [0; REQ_SIZE],
             rep: [0; REP_SIZE],
+            mailbox,
+            seq: 0,
+            spin,
+            handovers: Handovers::default(),
             dead: None,
         };
         c.handshake(mjcf, opts.handshake_timeout)?;
@@ -194,6 +245,11 @@ impl PhysicsClient {
         self.child.id()
     }
 
+    /// How the replies so far reached the bench.
+    pub fn handovers(&self) -> Handovers {
+        self.handovers
+    }
+
     /// One lockstep round trip.
     pub fn request(&mut self, req: &Request) -> Result<Reply, PhysicsError> {
         req.encode(&mut self.req);
@@ -216,13 +272,86 @@ impl PhysicsClient {
         if let Some(e) = &self.dead {
             return Err(PhysicsError::Dead(e.clone()));
         }
-        if let Err(e) = self.stdin.write_all(&self.req) {
+        self.seq = self.seq.wrapping_add(1);
+        if self.mailbox.post(&self.req, self.seq)
+            && let Err(e) = self.stdin.write_all(&[1])
+        {
             return Err(self.fail(&format!("stopped reading its requests ({e})")));
         }
-        let mut rep = [0u8; REP_SIZE];
-        self.read_exact_within(&mut rep, self.step_timeout, "a step")?;
-        self.rep = rep;
+        self.await_reply()?;
         Ok(Reply::decode(&self.rep))
+    }
+
+    /// Wait for the reply to the request just posted: spin (yielding the core now and then)
+    /// for the spin budget, then sleep on the child's stdout in slices, with our "sleeping"
+    /// flag raised so the child writes a wake-up byte. End of file there means it died.
+    fn await_reply(&mut self) -> Result<(), PhysicsError> {
+        let start = Instant::now();
+        let mut spins = 0u32;
+        while start.elapsed() < self.spin {
+            if self.mailbox.reply(self.seq, &mut self.rep) {
+                self.handovers.spun += 1;
+                return Ok(());
+            }
+            spins += 1;
+            if spins.is_multiple_of(64) {
+                std::thread::yield_now();
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+        let deadline = start + self.step_timeout;
+        self.handovers.slept += 1;
+        self.mailbox.set_bench_sleeping(true);
+        let got = loop {
+            if self.mailbox.reply(self.seq, &mut self.rep) {
+                break Ok(());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                break Err(None);
+            }
+            let slice = mailbox::SLEEP_SLICE.min(deadline - now);
+            match self.wait_readable(slice) {
+                Ok(true) => {
+                    let mut drain = [0u8; 64];
+                    match self.stdout.read(&mut drain) {
+                        Ok(0) => break Err(Some("closed its output during a step".to_string())),
+                        Ok(_) => {}
+                        Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                        Err(e) => break Err(Some(format!("output failed during a step ({e})"))),
+                    }
+                }
+                Ok(false) => self.handovers.slices_expired += 1,
+                Err(e) => break Err(Some(e)),
+            }
+        };
+        self.mailbox.set_bench_sleeping(false);
+        match got {
+            Ok(()) => Ok(()),
+            Err(Some(what)) => Err(self.fail(&what)),
+            Err(None) => Err(self.hung("a step", self.step_timeout)),
+        }
+    }
+
+    /// Whether the child's stdout becomes readable (data or end of file) within `timeout`.
+    fn wait_readable(&self, timeout: Duration) -> Result<bool, String> {
+        let mut pfd = libc::pollfd {
+            fd: self.stdout.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ms = timeout.as_millis().clamp(1, i32::MAX as u128) as i32;
+        // SAFETY: one valid pollfd for the duration of the call.
+        let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
+        if rc < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() == ErrorKind::Interrupted {
+                return Ok(false);
+            }
+            return Err(format!("could not be waited on ({e})"));
+        }
+        Ok(rc > 0)
     }
 
     /// Fill `buf` from the child's stdout within `timeout`; death or a hang is an error.
@@ -239,23 +368,10 @@ impl PhysicsClient {
             if left.is_zero() {
                 return Err(self.hung(during, timeout));
             }
-            let mut pfd = libc::pollfd {
-                fd: self.stdout.as_raw_fd(),
-                events: libc::POLLIN,
-                revents: 0,
-            };
-            let ms = left.as_millis().clamp(1, i32::MAX as u128) as i32;
-            // SAFETY: one valid pollfd for the duration of the call.
-            let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
-            if rc < 0 {
-                let e = std::io::Error::last_os_error();
-                if e.kind() == ErrorKind::Interrupted {
-                    continue;
-                }
-                return Err(self.fail(&format!("could not be waited on ({e})")));
-            }
-            if rc == 0 {
-                continue; // the deadline check above decides
+            match self.wait_readable(left) {
+                Ok(true) => {}
+                Ok(false) => continue, // the deadline check above decides
+                Err(e) => return Err(self.fail(&e)),
             }
             match self.stdout.read(&mut buf[got..]) {
                 Ok(0) => return Err(self.fail(&format!("closed its output during {during}"))),

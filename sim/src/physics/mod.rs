@@ -4,11 +4,13 @@
 //! - [`mjcf`]: the MJCF model, built from the scene's vehicle and [`crate::world::World`].
 //! - [`motor`]: PWM → rotor speed (first-order lag) → thrust (∝ speed², MOT_THST_EXPO curve).
 //! - [`wind`]: steady wind and gusts from the scene's faults.
-//! - [`client`] + [`protocol`]: the child process and its binary lockstep protocol.
+//! - [`client`] + [`protocol`] + `mailbox`: the child process, its binary lockstep protocol,
+//!   and the shared page each step's request and reply cross.
 //! - [`Quad`]: all of these together — PWM in, [`State`] out, one call per step.
 //! - [`bench_physics`]: steps per second including the process round trip.
 
 pub mod client;
+mod mailbox;
 pub mod mjcf;
 pub mod motor;
 pub mod protocol;
@@ -17,7 +19,7 @@ pub mod wind;
 
 use std::path::PathBuf;
 
-pub use client::{ChildOptions, PhysicsClient, find_python};
+pub use client::{ChildOptions, Handovers, PhysicsClient, find_python};
 pub use mjcf::{Airframe, GRAVITY};
 pub use motor::Motors;
 pub use quad::{

@@ -1,12 +1,12 @@
 //! The lockstep wire format between the bench and `sim/python/physics.py`: fixed-size,
-//! little-endian, one request and one reply per step, so a round trip is two small pipe
-//! writes and the child never allocates. The layout is documented in `physics.py`'s header;
-//! both sides change together (bump [`VERSION`]).
+//! little-endian, one request and one reply per step, exchanged through the shared
+//! [`super::mailbox`] page after a handshake over the pipes. The layout is documented in
+//! `physics.py`'s header; both sides change together (bump [`VERSION`]).
 
 /// Handshake magic, both directions.
 pub const MAGIC: &[u8; 4] = b"VOPH";
 /// Protocol version, checked in the handshake.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 /// Request size, bytes.
 pub const REQ_SIZE: usize = 112;
 /// Reply size, bytes.

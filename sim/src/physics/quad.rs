@@ -311,6 +311,11 @@ impl Quad {
     pub fn child_pid(&self) -> u32 {
         self.client.pid()
     }
+
+    /// How the child's replies reached the bench so far.
+    pub fn handovers(&self) -> super::Handovers {
+        self.client.handovers()
+    }
 }
 
 /// The figures of [`bench_physics`].
