@@ -86,13 +86,86 @@ pub fn fast9_score(img: &GrayImage, x: usize, y: usize, t: u8) -> Option<u32> {
     (has_run9(bright) || has_run9(dark)).then_some(score)
 }
 
+/// Scratch of [`fast9_row`], kept by the caller across calls (zeroing whole arrays per call
+/// would cost more than the test).
+struct FastRow {
+    bright: [u16; 256],
+    dark: [u16; 256],
+    score: [u16; 256],
+}
+
+/// FAST-9 over a run of pixels of row `y` at once: `score[i]` is [`fast9_score`] of pixel
+/// `xs.start + i`, 0 where it is no corner (a corner always scores ≥ 9). Every step is the
+/// same for all pixels, in 8- and 16-bit lanes with no branch, so the compiler vectorises
+/// the whole test; pixel by pixel, the early exits cost more than they save on texture.
+/// Caller keeps the row ≥ 3 px inside the image; runs are at most 256 pixels.
+fn fast9_row(img: &GrayImage, xs: std::ops::Range<usize>, y: usize, t: u8, scratch: &mut FastRow) {
+    let w = img.width as isize;
+    let d = &img.data;
+    let n = xs.len().min(256);
+    let row = |dx: i32, dy: i32| {
+        let start = ((y as isize + dy as isize) * w + xs.start as isize + dx as isize) as usize;
+        &d[start..start + n]
+    };
+    let c = row(0, 0);
+    let score = &mut scratch.score[..n];
+    // First the compass points (two of the four must pass): on a plain wall no pixel of
+    // the run does, and the full test is skipped.
+    let (north, east, south, west) = (row(0, -3), row(3, 0), row(0, 3), row(-3, 0));
+    let mut any = 0u8;
+    for i in 0..n {
+        let hi = c[i].saturating_add(t);
+        let lo = c[i].saturating_sub(t);
+        let count = |a: bool, b: bool, c: bool, d: bool| {
+            (a as u8)
+                .wrapping_add(b as u8)
+                .wrapping_add(c as u8)
+                .wrapping_add(d as u8)
+        };
+        let nb = count(north[i] > hi, east[i] > hi, south[i] > hi, west[i] > hi);
+        let nd = count(north[i] < lo, east[i] < lo, south[i] < lo, west[i] < lo);
+        any |= ((nb >= 2) | (nd >= 2)) as u8;
+    }
+    if any == 0 {
+        score.fill(0);
+        return;
+    }
+    let bright = &mut scratch.bright[..n];
+    let dark = &mut scratch.dark[..n];
+    bright.fill(0);
+    dark.fill(0);
+    score.fill(0);
+    // Wrapping operations: they cannot overflow here (a score is at most 16 × 255, shifts
+    // are below 16), and the checked ones of a debug build would keep the loops scalar.
+    for (k, &(dx, dy)) in CIRCLE.iter().enumerate() {
+        let v = row(dx, dy);
+        let k = k as u32;
+        for i in 0..n {
+            // In u8 with saturation this is exactly the i16 test: a bound past 0 or 255 is
+            // one no pixel can cross either way.
+            let hi = c[i].saturating_add(t);
+            let lo = c[i].saturating_sub(t);
+            bright[i] |= ((v[i] > hi) as u16).wrapping_shl(k);
+            dark[i] |= ((v[i] < lo) as u16).wrapping_shl(k);
+            score[i] = score[i].wrapping_add(v[i].abs_diff(c[i]).saturating_sub(t) as u16);
+        }
+    }
+    for i in 0..n {
+        let corner = has_run9(bright[i] as u32) | has_run9(dark[i] as u32);
+        score[i] = if corner { score[i] } else { 0 };
+    }
+}
+
 /// Whether a 16-bit circle mask holds 9 contiguous set bits (wrapping round).
 #[inline]
 pub(crate) fn has_run9(m: u32) -> bool {
+    // Bit i of r ends up set when bits i..i+9 of the doubled mask all are: runs of 2, 4,
+    // 8, then 9 (shifts 1 + 2 + 4 + 1).
     let mut r = m | (m << 16);
-    for _ in 0..8 {
-        r &= r >> 1;
-    }
+    r &= r >> 1;
+    r &= r >> 2;
+    r &= r >> 4;
+    r &= r >> 1;
     r & 0xffff != 0
 }
 
@@ -179,6 +252,13 @@ pub fn detect_in_free_cells(
     if img.width <= 2 * b || img.height <= 2 * b {
         return;
     }
+    // FAST scores of one cell row (cells are ≤ 256 wide).
+    let mut row = FastRow {
+        bright: [0; 256],
+        dark: [0; 256],
+        score: [0; 256],
+    };
+    assert!(grid.cell <= 256, "grid cell wider than 256 px");
     for cy in 0..grid.rows {
         for cx in 0..grid.cols {
             if grid.occupied[cy * grid.cols + cx] {
@@ -188,14 +268,16 @@ pub fn detect_in_free_cells(
             let x1 = ((cx + 1) * grid.cell).min(img.width - b);
             let y0 = (cy * grid.cell).max(b);
             let y1 = ((cy + 1) * grid.cell).min(img.height - b);
+            if x1 <= x0 || y1 <= y0 {
+                continue;
+            }
             // The three strongest FAST corners of the cell; the Shi–Tomasi score (the costly
             // part) is computed for those only.
             let mut top: [(u32, usize, usize); 3] = [(0, 0, 0); 3];
             for y in y0..y1 {
-                for x in x0..x1 {
-                    let Some(f) = fast9_score(img, x, y, p.threshold) else {
-                        continue;
-                    };
+                fast9_row(img, x0..x1, y, p.threshold, &mut row);
+                for (dx, &f) in row.score[..x1 - x0].iter().enumerate() {
+                    let (f, x) = (f as u32, x0 + dx);
                     if f > top[2].0 {
                         top[2] = (f, x, y);
                         top.sort_unstable_by_key(|c| std::cmp::Reverse(c.0));
@@ -266,6 +348,47 @@ mod tests {
         let mut out = Vec::new();
         detect_in_free_cells(&img, &mut grid, &FastParams::default(), 100, &mut out);
         assert!(out.is_empty());
+    }
+
+    #[test]
+    fn the_row_test_scores_every_pixel_as_the_pixel_test_does() {
+        // Blocky noise with edges and corners of every contrast, and saturated patches.
+        let (w, h) = (120, 40);
+        let mut img = GrayImage::new(w, h);
+        for (i, v) in img.data.iter_mut().enumerate() {
+            let (x, y) = (i % w, i / w);
+            let cell = (x / 3 * 7919 + y / 4 * 104729) % 251;
+            *v = match cell % 5 {
+                0 => 0,
+                1 => 255,
+                _ => cell as u8,
+            };
+        }
+        let mut row = FastRow {
+            bright: [0; 256],
+            dark: [0; 256],
+            score: [0; 256],
+        };
+        for t in [5, 20, 60] {
+            let mut corners = 0;
+            for y in 3..h - 3 {
+                fast9_row(&img, 3..w - 3, y, t, &mut row);
+                for x in 3..w - 3 {
+                    let want = fast9_score(&img, x, y, t).unwrap_or(0);
+                    assert_eq!(row.score[x - 3] as u32, want, "({x}, {y}) t {t}");
+                    corners += (want > 0) as usize;
+                }
+            }
+            assert!(corners > 20, "a test image with {corners} corners at t {t}");
+        }
+    }
+
+    #[test]
+    fn run9_finds_exactly_the_circular_runs_of_nine() {
+        for m in 0u32..1 << 16 {
+            let naive = (0..16).any(|s| (0..9).all(|k| m >> ((s + k) % 16) & 1 == 1));
+            assert_eq!(has_run9(m), naive, "{m:016b}");
+        }
     }
 
     #[test]

@@ -1,8 +1,9 @@
 //! Pyramidal Lucas–Kanade feature tracking with a forward–backward consistency check.
 //!
 //! Translation-only LK on small windows, coarse to fine. Within one window every sample has
-//! the same sub-pixel fraction, so bilinear weights are computed once per window and the inner
-//! loops are plain, vectorisable row sweeps over fixed-size stack arrays (no heap).
+//! the same sub-pixel fraction, so bilinear weights are computed once per window, and the
+//! inner loops are row sweeps of a fixed padded width over stack arrays (no heap) that the
+//! compiler vectorises: the sums keep one accumulator per column.
 
 // Index loops over fixed-size windows read clearer than zipped iterators here.
 #![allow(clippy::needless_range_loop)]
@@ -12,7 +13,8 @@ use crate::pyramid::Pyramid;
 
 /// Largest supported half window (window side 2·MAX_HALF+1).
 pub const MAX_HALF: usize = 10;
-const MAX_SIDE: usize = 2 * MAX_HALF + 3;
+/// Rows of the largest window.
+const MAX_ROWS: usize = 2 * MAX_HALF + 1;
 
 #[derive(Clone, Copy, Debug)]
 pub struct KltParams {
@@ -43,58 +45,87 @@ impl Default for KltParams {
     }
 }
 
-/// Template window with gradients, sampled from the previous level.
-struct Template {
-    t: [[f32; MAX_SIDE]; MAX_SIDE],
-    gx: [[f32; MAX_SIDE]; MAX_SIDE],
-    gy: [[f32; MAX_SIDE]; MAX_SIDE],
+/// Rows of a window, each padded from the window's side to `W` columns: every row is whole
+/// vectors, so the Gauss–Newton sums vectorise (one accumulator per column, added at the end).
+type Rows<const W: usize> = [[f32; W]; MAX_ROWS];
+
+/// Template window with gradients, sampled from the previous level. The padding columns of
+/// the gradients are zero, so whatever the current window holds there adds nothing.
+struct Template<const W: usize> {
+    t: Rows<W>,
+    gx: Rows<W>,
+    gy: Rows<W>,
     /// Inverse of the 2×2 structure tensor.
     ginv: [f32; 4],
 }
 
-/// Samples the (2r+1)² window centred at (x, y) into `out` with bilinear interpolation.
-/// Windows overlapping the border are sampled with clamped coordinates (slow path), so that
-/// coarse pyramid levels can still guide points near the image edge.
+/// Bilinear weights and top-left integer pixel of a window of half size `r` centred at (x, y).
 #[inline]
-fn sample(img: &GrayImage, x: f32, y: f32, r: usize, out: &mut [[f32; MAX_SIDE]; MAX_SIDE]) {
+fn corner_and_weights(x: f32, y: f32, r: usize) -> (isize, isize, [f32; 4]) {
     let xf = x.floor();
     let yf = y.floor();
     let (ax, ay) = (x - xf, y - yf);
-    let w00 = (1.0 - ax) * (1.0 - ay);
-    let w01 = ax * (1.0 - ay);
-    let w10 = (1.0 - ax) * ay;
-    let w11 = ax * ay;
+    let w = [
+        (1.0 - ax) * (1.0 - ay),
+        ax * (1.0 - ay),
+        (1.0 - ax) * ay,
+        ax * ay,
+    ];
+    (xf as isize - r as isize, yf as isize - r as isize, w)
+}
+
+/// Samples `rows` rows of `cols` columns from the top-left (xi, yi) with bilinear weights `w`
+/// into `out`, clamping coordinates at the border (the slow path, for windows that overlap
+/// it, so coarse pyramid levels can still guide points near the image edge).
+#[allow(clippy::too_many_arguments)]
+fn sample_clamped<const W: usize>(
+    img: &GrayImage,
+    xi: isize,
+    yi: isize,
+    w: [f32; 4],
+    rows: usize,
+    cols: usize,
+    out: &mut [[f32; W]],
+) {
+    let width = img.width;
+    let cx = |v: isize| v.clamp(0, width as isize - 1) as usize;
+    let cy = |v: isize| v.clamp(0, img.height as isize - 1) as usize;
+    let d = &img.data;
+    for (j, row) in out.iter_mut().enumerate().take(rows) {
+        let (ya, yb) = (cy(yi + j as isize) * width, cy(yi + j as isize + 1) * width);
+        for i in 0..cols {
+            let (xa, xb) = (cx(xi + i as isize), cx(xi + i as isize + 1));
+            row[i] = w[0] * d[ya + xa] as f32
+                + w[1] * d[ya + xb] as f32
+                + w[2] * d[yb + xa] as f32
+                + w[3] * d[yb + xb] as f32;
+        }
+    }
+}
+
+/// Samples the (2r+1)-row window centred at (x, y) into `out`, all `W` columns of each row
+/// (the columns past the window's side hold real image values too: the template's zero
+/// gradients there cancel them).
+#[inline]
+fn sample_window<const W: usize>(img: &GrayImage, x: f32, y: f32, r: usize, out: &mut Rows<W>) {
+    let (xi, yi, w) = corner_and_weights(x, y, r);
     let side = 2 * r + 1;
-    let w = img.width;
-    let (xi, yi) = (xf as isize - r as isize, yf as isize - r as isize);
-    if xi >= 0 && yi >= 0 && (xi as usize + side + 1) <= w && (yi as usize + side + 1) <= img.height
-    {
+    let width = img.width;
+    if xi >= 0 && yi >= 0 && xi as usize + W < width && yi as usize + side < img.height {
         let (x0, y0) = (xi as usize, yi as usize);
         for (j, row) in out.iter_mut().enumerate().take(side) {
-            let a = &img.data[(y0 + j) * w + x0..(y0 + j) * w + x0 + side + 1];
-            let b = &img.data[(y0 + j + 1) * w + x0..(y0 + j + 1) * w + x0 + side + 1];
-            for i in 0..side {
-                row[i] = w00 * a[i] as f32
-                    + w01 * a[i + 1] as f32
-                    + w10 * b[i] as f32
-                    + w11 * b[i + 1] as f32;
+            let a = &img.data[(y0 + j) * width + x0..][..W + 1];
+            let b = &img.data[(y0 + j + 1) * width + x0..][..W + 1];
+            for i in 0..W {
+                row[i] = w[0] * a[i] as f32
+                    + w[1] * a[i + 1] as f32
+                    + w[2] * b[i] as f32
+                    + w[3] * b[i + 1] as f32;
             }
         }
         return;
     }
-    let cx = |v: isize| v.clamp(0, w as isize - 1) as usize;
-    let cy = |v: isize| v.clamp(0, img.height as isize - 1) as usize;
-    for (j, row) in out.iter_mut().enumerate().take(side) {
-        let (ya, yb) = (cy(yi + j as isize) * w, cy(yi + j as isize + 1) * w);
-        for i in 0..side {
-            let (xa, xb) = (cx(xi + i as isize), cx(xi + i as isize + 1));
-            let d = &img.data;
-            row[i] = w00 * d[ya + xa] as f32
-                + w01 * d[ya + xb] as f32
-                + w10 * d[yb + xa] as f32
-                + w11 * d[yb + xb] as f32;
-        }
-    }
+    sample_clamped(img, xi, yi, w, side, W, out);
 }
 
 /// Whether (x, y) lies inside the image with a `m`-pixel margin.
@@ -103,17 +134,34 @@ fn inside(img: &GrayImage, x: f32, y: f32, m: f32) -> bool {
     x >= m && y >= m && x < img.width as f32 - 1.0 - m && y < img.height as f32 - 1.0 - m
 }
 
-fn make_template(
+fn make_template<const W: usize>(
     img: &GrayImage,
     x: f32,
     y: f32,
     h: usize,
     min_eig: f32,
-    tpl: &mut Template,
+    tpl: &mut Template<W>,
 ) -> bool {
-    let mut big = [[0f32; MAX_SIDE]; MAX_SIDE];
-    sample(img, x, y, h + 1, &mut big);
+    // The window with a one-pixel ring for the central-difference gradients.
+    let mut big = [[0f32; MAX_ROWS + 2]; MAX_ROWS + 2];
+    let (xi, yi, w) = corner_and_weights(x, y, h + 1);
     let side = 2 * h + 1;
+    let n = side + 2;
+    if xi >= 0 && yi >= 0 && xi as usize + n < img.width && yi as usize + n < img.height {
+        let (x0, y0, width) = (xi as usize, yi as usize, img.width);
+        for (j, row) in big.iter_mut().enumerate().take(n) {
+            let a = &img.data[(y0 + j) * width + x0..][..n + 1];
+            let b = &img.data[(y0 + j + 1) * width + x0..][..n + 1];
+            for i in 0..n {
+                row[i] = w[0] * a[i] as f32
+                    + w[1] * a[i + 1] as f32
+                    + w[2] * b[i] as f32
+                    + w[3] * b[i + 1] as f32;
+            }
+        }
+    } else {
+        sample_clamped(img, xi, yi, w, n, n, &mut big);
+    }
     let (mut sxx, mut sxy, mut syy) = (0f32, 0f32, 0f32);
     for j in 0..side {
         for i in 0..side {
@@ -138,6 +186,22 @@ fn make_template(
     true
 }
 
+/// The Gauss–Newton right-hand side Σ e·∇T over the window's rows, one accumulator per
+/// column (so the compiler vectorises across columns), summed at the end.
+#[inline]
+fn gradient_sums<const W: usize>(win: &Rows<W>, tpl: &Template<W>, rows: usize) -> (f32, f32) {
+    let (mut ax, mut ay) = ([0f32; W], [0f32; W]);
+    for j in 0..rows {
+        let (w, t, gx, gy) = (&win[j], &tpl.t[j], &tpl.gx[j], &tpl.gy[j]);
+        for i in 0..W {
+            let e = w[i] - t[i];
+            ax[i] += e * gx[i];
+            ay[i] += e * gy[i];
+        }
+    }
+    (ax.iter().sum(), ay.iter().sum())
+}
+
 /// Tracks one point from `prev` to `cur`, starting from the guess. Returns the position in
 /// `cur` (level-0 pixels) and the mean absolute photometric error of the final window.
 pub fn track_one(
@@ -147,19 +211,33 @@ pub fn track_one(
     guess: [f32; 2],
     k: &KltParams,
 ) -> Option<([f32; 2], f32)> {
+    // The narrowest padded row that holds the window: 12 columns for the default 11.
+    match 2 * k.half_window.clamp(1, MAX_HALF) + 1 {
+        ..=12 => track_one_w::<12>(prev, cur, p, guess, k),
+        13..=16 => track_one_w::<16>(prev, cur, p, guess, k),
+        _ => track_one_w::<24>(prev, cur, p, guess, k),
+    }
+}
+
+fn track_one_w<const W: usize>(
+    prev: &Pyramid,
+    cur: &Pyramid,
+    p: [f32; 2],
+    guess: [f32; 2],
+    k: &KltParams,
+) -> Option<([f32; 2], f32)> {
     let h = k.half_window.clamp(1, MAX_HALF);
     let side = 2 * h + 1;
     let levels = prev.num_levels().min(cur.num_levels());
-    let mut tpl = Template {
-        t: [[0.0; MAX_SIDE]; MAX_SIDE],
-        gx: [[0.0; MAX_SIDE]; MAX_SIDE],
-        gy: [[0.0; MAX_SIDE]; MAX_SIDE],
+    let mut tpl = Template::<W> {
+        t: [[0.0; W]; MAX_ROWS],
+        gx: [[0.0; W]; MAX_ROWS],
+        gy: [[0.0; W]; MAX_ROWS],
         ginv: [0.0; 4],
     };
-    let mut win = [[0f32; MAX_SIDE]; MAX_SIDE];
+    let mut win = [[0f32; W]; MAX_ROWS];
     // Displacement at level-0 scale.
     let mut d = [guess[0] - p[0], guess[1] - p[1]];
-    let mut residual = f32::MAX;
     let mut tracked_level0 = false;
     for l in (0..levels).rev() {
         let s = 1.0 / (1u32 << l) as f32;
@@ -190,17 +268,8 @@ pub fn track_one(
                 ok = false;
                 break;
             }
-            sample(ci, qx, qy, h, &mut win);
-            let (mut bx, mut by, mut sad) = (0f32, 0f32, 0f32);
-            for j in 0..side {
-                for i in 0..side {
-                    let e = win[j][i] - tpl.t[j][i];
-                    bx += e * tpl.gx[j][i];
-                    by += e * tpl.gy[j][i];
-                    sad += e.abs();
-                }
-            }
-            residual = sad / (side * side) as f32;
+            sample_window(ci, qx, qy, h, &mut win);
+            let (bx, by) = gradient_sums(&win, &tpl, side);
             let g = &tpl.ginv;
             let ux = g[0] * bx + g[1] * by;
             let uy = g[2] * bx + g[3] * by;
@@ -226,6 +295,14 @@ pub fn track_one(
     if !tracked_level0 {
         return None;
     }
+    // The photometric error of the last window sampled (where the final update started).
+    let mut sad = 0f32;
+    for j in 0..side {
+        for i in 0..side {
+            sad += (win[j][i] - tpl.t[j][i]).abs();
+        }
+    }
+    let residual = sad / (side * side) as f32;
     let q = [p[0] + d[0], p[1] + d[1]];
     if !inside(cur.level(0), q[0], q[1], 1.0) {
         return None;
