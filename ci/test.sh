@@ -26,7 +26,9 @@ step "cargo test --workspace"
 cargo test --workspace
 step "vobench check scenes/*.toml"
 cargo run -q -- check scenes/*.toml
-step "vobench suite scenes/ (VO in the loop, stand-in) against ci/drift-baseline.json"
+step "vobench suite scenes/ --seeds 3 (VO in the loop, stand-in) against ci/drift-baseline.json"
 # Fails on a regression against the committed baseline, or on a scene failing its pass
-# criteria that the baseline does not know as failing. Reports: out/ci-suite/report.md, junit.xml.
-cargo run -q -- suite scenes --out out/ci-suite
+# criteria that the baseline does not know as failing. Each scene flies at three seeds and is
+# judged on their majority and medians: one seed alone can flip on a rounding change.
+# Reports: out/ci-suite/report.md, junit.xml.
+cargo run -q -- suite scenes --seeds 3 --out out/ci-suite

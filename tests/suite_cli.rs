@@ -170,3 +170,70 @@ fn a_scene_that_does_not_load_fails_the_suite_and_names_the_line() {
     let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
     assert!(junit.contains("failures=\"1\""), "{junit}");
 }
+
+#[test]
+fn several_seeds_fly_into_their_own_folders_and_the_baseline_must_match_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let a = short_scene(d, "office_hover.toml", "hover_a", 3.0);
+    let base = d.join("baseline.json");
+    let out = d.join("out");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let args = [
+        "--nav",
+        "truth",
+        "--jobs",
+        "2",
+        "--seeds",
+        "2",
+        "--baseline",
+        &s(&base),
+        "--out",
+        &s(&out),
+        "--update-baseline",
+    ];
+    let o = suite(&args, &[&a]);
+    assert!(o.status.success(), "{}", text(&o));
+    let seed: u64 = scenes::load_file(&a).unwrap().seed;
+    let drift = |p: PathBuf| -> f64 {
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        m["hold"]["drift_rms_m"].as_f64().unwrap()
+    };
+    let per_seed: Vec<f64> = [seed, seed + 1]
+        .iter()
+        .map(|k| drift(out.join(format!("hover_a/seed-{k}/metrics.json"))))
+        .collect();
+    let suite_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("suite.json")).unwrap()).unwrap();
+    assert_eq!(suite_json["seeds"], 2);
+    let joined = &suite_json["scenes"][0];
+    assert_eq!(joined["seeds"].as_array().unwrap().len(), 2, "{joined}");
+    let median = joined["metrics"]["hold"]["drift_rms_m"].as_f64().unwrap();
+    assert!(
+        (median - 0.5 * (per_seed[0] + per_seed[1])).abs() < 1e-12,
+        "{median} against {per_seed:?}"
+    );
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("| hover_a | PASS 2/2 |"), "{report}");
+
+    // One seed against a two-seed baseline: refused before anything flies.
+    let o = suite(
+        &[
+            "--nav",
+            "truth",
+            "--baseline",
+            &s(&base),
+            "--out",
+            &s(&d.join("one")),
+        ],
+        &[&a],
+    );
+    assert!(!o.status.success());
+    let t = text(&o);
+    assert!(
+        t.contains("medians over 2 seed(s)") && t.contains("--seeds 2"),
+        "{t}"
+    );
+    assert!(!d.join("one/hover_a").exists(), "it flew anyway: {t}");
+}

@@ -30,6 +30,12 @@ pub struct SuiteArgs {
     /// Scenes flown at once [default: the number of cores].
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Fly each scene at N seeds: its own, then the next N−1. A scene passes when most of its
+    /// seeds do, and every metric is the median over the seeds, so one chaotic run (a
+    /// rounding change can flip a marginal scene) cannot move the baseline gate. The
+    /// baseline must have been taken with the same N.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100), value_name = "N")]
+    pub seeds: u32,
     /// Fly only shard I of N (every N-th scene of the sorted list, from the I-th), for a CI
     /// matrix; merge the shards' suite.json files afterwards with --merge.
     #[arg(long, value_parser = suite::parse_shard, value_name = "I/N")]
@@ -54,6 +60,27 @@ pub struct SuiteArgs {
 pub fn run(args: &SuiteArgs) -> Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
+    // Read the baseline first: a mismatch should stop the suite before it flies for minutes.
+    let baseline = if args.baseline.exists() {
+        Some(Baseline::read(&args.baseline)?)
+    } else if args.update_baseline || args.baseline == Path::new(DEFAULT_BASELINE) {
+        None
+    } else {
+        bail!("{}: no such baseline file", args.baseline.display());
+    };
+    if let Some(b) = &baseline
+        && args.merge.is_empty()
+        && !args.update_baseline
+        && b.seeds != args.seeds as usize
+    {
+        bail!(
+            "{} holds medians over {} seed(s) per scene; fly with --seeds {} (or retake it with --update-baseline --seeds {})",
+            args.baseline.display(),
+            b.seeds,
+            b.seeds,
+            args.seeds
+        );
+    }
     let results = if args.merge.is_empty() {
         fly(args)?
     } else {
@@ -69,14 +96,9 @@ pub fn run(args: &SuiteArgs) -> Result<ExitCode> {
         serde_json::to_string_pretty(&results)? + "\n",
     )?;
 
-    let baseline = if args.baseline.exists() {
-        Some(Baseline::read(&args.baseline)?)
-    } else if args.update_baseline || args.baseline == Path::new(DEFAULT_BASELINE) {
-        None
-    } else {
-        bail!("{}: no such baseline file", args.baseline.display());
-    };
     let findings = match &baseline {
+        // Retaking a baseline over another number of seeds: nothing comparable to report.
+        Some(b) if args.update_baseline && b.seeds != results.seeds => Vec::new(),
         Some(b) => b.compare(&results)?,
         None if args.update_baseline => Vec::new(),
         None => {
@@ -157,8 +179,13 @@ fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let (nav, nav_name) = args.nav.source();
     eprintln!(
-        "suite: {} scenes, {jobs} at a time, nav {nav_name}{}",
+        "suite: {} scenes{}, {jobs} at a time, nav {nav_name}{}",
         files.len(),
+        if args.seeds > 1 {
+            format!(" × {} seeds", args.seeds)
+        } else {
+            String::new()
+        },
         args.shard
             .map_or(String::new(), |(i, n)| format!(", shard {i}/{n}"))
     );
@@ -166,9 +193,11 @@ fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
     let cancel = crate::progress::interrupt_flag();
     let b1 = Arc::clone(&bars);
     let b2 = Arc::clone(&bars);
+    let n_seeds = args.seeds;
     let opts = SuiteOptions {
         nav,
         jobs,
+        seeds: args.seeds as usize,
         out: args.out.clone(),
         cancel: Some(Arc::clone(&cancel)),
         progress: Some(Box::new(move |name, duration| {
@@ -177,8 +206,12 @@ fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
             (cb, finish)
         })),
         on_done: Some(Box::new(move |r| {
+            let seed = match (n_seeds, r.seeds.first()) {
+                (2.., Some(s)) => format!(" seed {}", s.seed),
+                _ => String::new(),
+            };
             let line = format!(
-                "{:>16}: {}{}",
+                "{:>16}{seed}: {}{}",
                 r.scene,
                 if r.passed { "PASS" } else { "FAIL" },
                 r.metric("timing.wall_s")
@@ -197,6 +230,7 @@ fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
         build: suite::build_profile().into(),
         shard: args.shard.map(|(i, n)| format!("{i}/{n}")),
         interrupted: cancel.load(std::sync::atomic::Ordering::Relaxed),
+        seeds: args.seeds as usize,
         scenes,
     })
 }

@@ -79,6 +79,7 @@ pub fn run(args: &SweepArgs) -> Result<ExitCode> {
     let opts = SuiteOptions {
         nav,
         jobs,
+        seeds: 1, // the grid's runs carry their own seeds
         out: out.clone(),
         cancel: Some(Arc::clone(&cancel)),
         progress: Some(Box::new(move |name, duration| {

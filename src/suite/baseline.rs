@@ -50,8 +50,15 @@ pub struct Baseline {
     pub about: String,
     pub nav: String,
     pub build: String,
+    /// Seeds per scene the figures are medians over (`vobench suite --seeds`).
+    #[serde(default = "one_seed")]
+    pub seeds: usize,
     pub tolerances: BTreeMap<String, Tolerance>,
     pub scenes: BTreeMap<String, SceneBaseline>,
+}
+
+fn one_seed() -> usize {
+    1
 }
 
 /// The metrics a new baseline tracks, and their tolerances.
@@ -188,6 +195,7 @@ impl Baseline {
                     .into(),
             nav: nav.into(),
             build: build.into(),
+            seeds: 1,
             tolerances: default_tolerances(),
             scenes: BTreeMap::new(),
         }
@@ -219,6 +227,16 @@ impl Baseline {
                 "the baseline was taken with --nav {}, this suite flew --nav {}",
                 self.nav,
                 results.nav
+            );
+        }
+        if results.seeds != self.seeds {
+            anyhow::bail!(
+                "the baseline holds medians over {} seed(s) per scene, this suite flew {}: \
+                 fly with --seeds {} (or retake the baseline with --update-baseline --seeds {})",
+                self.seeds,
+                results.seeds,
+                self.seeds,
+                results.seeds
             );
         }
         let mut out = Vec::new();
@@ -263,6 +281,11 @@ impl Baseline {
     pub fn update(&mut self, results: &SuiteResults) {
         self.nav = results.nav.clone();
         self.build = results.build.clone();
+        if results.seeds != self.seeds {
+            // Medians over another number of seeds are other figures: start afresh.
+            self.scenes.clear();
+            self.seeds = results.seeds;
+        }
         for r in results.scenes.iter().filter(|r| !r.metrics.is_null()) {
             self.scenes
                 .insert(r.scene.clone(), entry(r, &self.tolerances));
@@ -336,6 +359,7 @@ mod tests {
                 "vo": {"tracked_fraction": 0.9},
                 "timing": {"vo_ms_per_frame_mean": 2.0},
             }),
+            seeds: vec![],
         }
     }
 
@@ -345,6 +369,7 @@ mod tests {
             build: "debug".into(),
             shard: None,
             interrupted: false,
+            seeds: 1,
             scenes,
         }
     }

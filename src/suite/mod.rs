@@ -28,8 +28,19 @@ pub struct SceneResult {
     pub out_dir: Option<PathBuf>,
     pub passed: bool,
     pub failures: Vec<String>,
-    /// The run's whole `metrics.json` (`null` when it did not load).
+    /// The run's whole `metrics.json` (`null` when it did not load); over several seeds, each
+    /// number is the median of the seeds' and `passed` the verdict of the majority.
     pub metrics: serde_json::Value,
+    /// Each seed flown and whether it met the pass criteria (empty when it did not load).
+    #[serde(default)]
+    pub seeds: Vec<SeedOutcome>,
+}
+
+/// One seed's verdict in a [`SceneResult`].
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+pub struct SeedOutcome {
+    pub seed: u64,
+    pub passed: bool,
 }
 
 impl SceneResult {
@@ -58,7 +69,14 @@ pub struct SuiteResults {
     /// `I/N` when this is one shard.
     pub shard: Option<String>,
     pub interrupted: bool,
+    /// Seeds each scene flew at (`--seeds`).
+    #[serde(default = "one")]
+    pub seeds: usize,
     pub scenes: Vec<SceneResult>,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl SuiteResults {
@@ -82,13 +100,15 @@ impl SuiteResults {
         };
         all.shard = None;
         for p in it {
-            if p.nav != all.nav || p.build != all.build {
+            if p.nav != all.nav || p.build != all.build || p.seeds != all.seeds {
                 bail!(
-                    "cannot merge shards flown differently: nav {} / {} build against nav {} / {} build",
+                    "cannot merge shards flown differently: nav {} / {} build / {} seeds against nav {} / {} build / {} seeds",
                     all.nav,
                     all.build,
+                    all.seeds,
                     p.nav,
-                    p.build
+                    p.build,
+                    p.seeds
                 );
             }
             all.interrupted |= p.interrupted;
@@ -186,6 +206,9 @@ pub struct SuiteOptions {
     pub progress: Option<StartProgress>,
     /// Called as each scene finishes, in finishing order (for a line on the terminal).
     pub on_done: Option<OnDone>,
+    /// Seeds per scene: its own, then the next ones (≥ 1). With more than one, each seed
+    /// writes into `out/<scene name>/seed-<seed>/`.
+    pub seeds: usize,
 }
 
 /// Fly `files` with up to `jobs` at once. Results come in the order of `files`. A scene that
@@ -221,15 +244,27 @@ pub fn fly_loaded(
         }
     }
 
+    // One job per scene and seed; a scene's runs are joined once all have flown.
+    let seeds = opts.seeds.max(1);
+    let jobs: Vec<(usize, u64)> = loaded
+        .iter()
+        .enumerate()
+        .flat_map(|(k, (_, s))| {
+            let first = s.as_ref().map_or(0, |s| s.seed);
+            // A scene that did not load is reported once, whatever the seeds.
+            let n = if s.is_ok() { seeds } else { 1 };
+            (0..n as u64).map(move |i| (k, first.wrapping_add(i)))
+        })
+        .collect();
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<SceneResult>>> = Mutex::new(vec![None; loaded.len()]);
+    let runs: Mutex<Vec<Vec<SceneResult>>> = Mutex::new(vec![Vec::new(); loaded.len()]);
     let first_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     std::thread::scope(|s| {
-        for _ in 0..opts.jobs.max(1).min(loaded.len()) {
+        for _ in 0..opts.jobs.max(1).min(jobs.len()) {
             s.spawn(|| {
                 loop {
-                    let k = next.fetch_add(1, Ordering::SeqCst);
-                    let Some((file, scene)) = loaded.get(k) else {
+                    let j = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(&(k, seed)) = jobs.get(j) else {
                         break;
                     };
                     if opts
@@ -239,12 +274,13 @@ pub fn fly_loaded(
                     {
                         break;
                     }
-                    match fly_one(file, scene, opts) {
+                    let (file, scene) = &loaded[k];
+                    match fly_one(file, scene, seed, seeds > 1, opts) {
                         Ok(r) => {
                             if let Some(f) = &opts.on_done {
                                 f(&r);
                             }
-                            results.lock().unwrap()[k] = Some(r);
+                            runs.lock().unwrap()[k].push(r);
                         }
                         Err(e) => {
                             first_error.lock().unwrap().get_or_insert(e);
@@ -257,17 +293,95 @@ pub fn fly_loaded(
     if let Some(e) = first_error.into_inner().unwrap() {
         return Err(e);
     }
-    Ok(results
+    Ok(runs
         .into_inner()
         .unwrap()
         .into_iter()
-        .flatten()
+        .filter(|r| !r.is_empty())
+        .map(join_seeds)
         .collect())
+}
+
+/// One scene's runs at several seeds as one result: the majority's verdict, each metric the
+/// median of the seeds' (so one chaotic run cannot move the baseline gate), the failures of
+/// every failing seed, and the first seed's folder for the plot.
+fn join_seeds(mut runs: Vec<SceneResult>) -> SceneResult {
+    runs.sort_by_key(|r| r.seeds.first().map(|s| s.seed));
+    if runs.len() == 1 {
+        return runs.pop().expect("one run");
+    }
+    let seeds: Vec<SeedOutcome> = runs.iter().flat_map(|r| r.seeds.clone()).collect();
+    let passed = 2 * seeds.iter().filter(|s| s.passed).count() > seeds.len();
+    let failures = runs
+        .iter()
+        .flat_map(|r| {
+            let seed = r.seeds.first().map_or(0, |s| s.seed);
+            r.failures.iter().map(move |f| format!("seed {seed}: {f}"))
+        })
+        .collect();
+    let trees: Vec<&serde_json::Value> = runs.iter().map(|r| &r.metrics).collect();
+    let mut metrics = median_tree(&trees);
+    if let Some(m) = metrics.as_object_mut() {
+        m.insert("passed".into(), passed.into());
+        m.insert(
+            "seed".into(),
+            seeds.iter().map(|s| s.seed).collect::<Vec<_>>().into(),
+        );
+    }
+    SceneResult {
+        scene: runs[0].scene.clone(),
+        file: runs[0].file.clone(),
+        out_dir: runs[0].out_dir.clone(),
+        passed,
+        failures,
+        metrics,
+        seeds,
+    }
+}
+
+/// The element-wise median of JSON trees of the same shape: numbers where every tree has
+/// one become their median (mean of the middle two for an even count), anything else is the
+/// first tree's.
+fn median_tree(trees: &[&serde_json::Value]) -> serde_json::Value {
+    use serde_json::Value;
+    match trees[0] {
+        Value::Object(first) => Value::Object(
+            first
+                .iter()
+                .map(|(k, v)| {
+                    let same: Vec<&Value> = trees.iter().filter_map(|t| t.get(k)).collect();
+                    let joined = if same.len() == trees.len() {
+                        median_tree(&same)
+                    } else {
+                        v.clone()
+                    };
+                    (k.clone(), joined)
+                })
+                .collect(),
+        ),
+        Value::Number(_) => {
+            let mut x: Vec<f64> = trees.iter().filter_map(|t| t.as_f64()).collect();
+            if x.len() != trees.len() {
+                return trees[0].clone();
+            }
+            x.sort_by(f64::total_cmp);
+            let n = x.len();
+            let m = if n % 2 == 1 {
+                x[n / 2]
+            } else {
+                0.5 * (x[n / 2 - 1] + x[n / 2])
+            };
+            serde_json::Number::from_f64(m).map_or(Value::Null, Value::Number)
+        }
+        other => other.clone(),
+    }
 }
 
 fn fly_one(
     file: &Path,
     scene: &Result<scenes::Scenario, String>,
+    seed: u64,
+    per_seed_folder: bool,
     opts: &SuiteOptions,
 ) -> Result<SceneResult> {
     let scene = match scene {
@@ -282,14 +396,23 @@ fn fly_one(
                 passed: false,
                 failures: vec![format!("the scene did not load:\n{e}")],
                 metrics: serde_json::Value::Null,
+                seeds: Vec::new(),
             });
         }
     };
-    let out = opts.out.join(&scene.name);
-    let mut lo = LoopOptions::new(opts.nav, scene.seed, scene.duration);
+    let mut out = opts.out.join(&scene.name);
+    if per_seed_folder {
+        out = out.join(format!("seed-{seed}"));
+    }
+    let mut lo = LoopOptions::new(opts.nav, seed, scene.duration);
     lo.cancel = opts.cancel.clone();
+    let label = if per_seed_folder {
+        format!("{} seed {seed}", scene.name)
+    } else {
+        scene.name.clone()
+    };
     let finish = opts.progress.as_ref().map(|p| {
-        let (cb, finish) = p(&scene.name, scene.duration);
+        let (cb, finish) = p(&label, scene.duration);
         lo.progress = Some(cb);
         finish
     });
@@ -304,6 +427,10 @@ fn fly_one(
         passed: o.passed,
         failures: o.failures,
         metrics: o.metrics,
+        seeds: vec![SeedOutcome {
+            seed,
+            passed: o.passed,
+        }],
     })
 }
 
@@ -328,6 +455,48 @@ mod tests {
         assert!(parse_shard("0/4").is_err());
         assert!(parse_shard("5/4").is_err());
         assert!(parse_shard("2").unwrap_err().contains("I/N"));
+    }
+
+    fn run_at(seed: u64, passed: bool, drift: f64) -> SceneResult {
+        SceneResult {
+            scene: "s".into(),
+            file: "s.toml".into(),
+            out_dir: Some(format!("out/s/seed-{seed}").into()),
+            passed,
+            failures: if passed {
+                vec![]
+            } else {
+                vec!["too far".into()]
+            },
+            metrics: serde_json::json!({"seed": seed, "passed": passed,
+                "hold": {"drift_rms_m": drift, "note": format!("n{seed}")}}),
+            seeds: vec![SeedOutcome { seed, passed }],
+        }
+    }
+
+    #[test]
+    fn several_seeds_join_into_the_majority_verdict_and_median_metrics() {
+        let r = join_seeds(vec![
+            run_at(8, true, 0.5),
+            run_at(7, false, 0.9),
+            run_at(9, true, 0.1),
+        ]);
+        assert!(r.passed, "two of three passed");
+        assert_eq!(r.metric("passed"), Some(1.0));
+        assert_eq!(r.metric("hold.drift_rms_m"), Some(0.5));
+        assert_eq!(
+            r.metrics["hold"]["note"], "n7",
+            "non-numbers come from the first seed"
+        );
+        assert_eq!(r.metrics["seed"], serde_json::json!([7, 8, 9]));
+        assert_eq!(r.failures, vec!["seed 7: too far".to_string()]);
+        assert_eq!(r.out_dir, Some("out/s/seed-7".into()));
+        let seeds: Vec<u64> = r.seeds.iter().map(|s| s.seed).collect();
+        assert_eq!(seeds, [7, 8, 9]);
+
+        let r = join_seeds(vec![run_at(1, true, 0.2), run_at(2, false, 0.4)]);
+        assert!(!r.passed, "one of two is no majority");
+        assert!((r.metric("hold.drift_rms_m").unwrap() - 0.3).abs() < 1e-12);
     }
 
     #[test]

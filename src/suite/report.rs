@@ -75,7 +75,7 @@ fn rows(results: &SuiteResults, findings: &[Finding]) -> Vec<Row> {
         .map(|r| {
             let mine: Vec<&Finding> = findings.iter().filter(|f| f.scene() == r.scene).collect();
             let regressions = mine.iter().filter(|f| f.is_regression()).count();
-            let result = if r.metrics.is_null() {
+            let verdict = if r.metrics.is_null() {
                 "ERROR"
             } else if r.passed {
                 "PASS"
@@ -83,6 +83,14 @@ fn rows(results: &SuiteResults, findings: &[Finding]) -> Vec<Row> {
                 "FAIL (known)"
             } else {
                 "FAIL"
+            };
+            // Over several seeds, how many met the criteria.
+            let result = match r.seeds.len() {
+                0 | 1 => verdict.to_string(),
+                n => format!(
+                    "{verdict} {}/{n}",
+                    r.seeds.iter().filter(|s| s.passed).count()
+                ),
             };
             let vs = if regressions > 0 {
                 format!("REGRESSED ({regressions})")
@@ -101,7 +109,7 @@ fn rows(results: &SuiteResults, findings: &[Finding]) -> Vec<Row> {
             Row {
                 cells: [
                     r.scene.clone(),
-                    result.into(),
+                    result,
                     num(r.metric("hold.drift_rms_m"), 3),
                     num(r.metric("hold.drift_max_m"), 3),
                     num(r.metric("hold.vertical_rms_m"), 3),
@@ -338,6 +346,7 @@ mod tests {
             build: "debug".into(),
             shard: None,
             interrupted: false,
+            seeds: 1,
             scenes: vec![
                 SceneResult {
                     scene: "a<b".into(),
@@ -346,6 +355,7 @@ mod tests {
                     passed: false,
                     failures: vec!["hold.drift_rms_m = 0.5 (limit 0.1) & \"more\"".into()],
                     metrics: serde_json::json!({"timing": {"wall_s": 2.5}}),
+                    seeds: vec![],
                 },
                 SceneResult {
                     scene: "ok".into(),
@@ -354,6 +364,7 @@ mod tests {
                     passed: true,
                     failures: vec![],
                     metrics: serde_json::json!({}),
+                    seeds: vec![],
                 },
             ],
         };

@@ -525,6 +525,7 @@ mod tests {
                 vec!["never armed".into()]
             },
             metrics: serde_json::json!({"hold": {"drift_rms_m": drift, "duration_s": held}}),
+            seeds: vec![],
         };
         let runs = [run(0, 1), run(0, 2), run(1, 1), run(1, 2)];
         let results = [
