@@ -103,29 +103,45 @@ fn sample_clamped<const W: usize>(
     }
 }
 
+/// Samples `rows` × `cols` values from the top-left (xi, yi) with bilinear weights `w` into
+/// `out`: plain row sweeps where the block and its one-pixel ring lie inside the image, else
+/// with clamped coordinates.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn sample_block<const N: usize>(
+    img: &GrayImage,
+    xi: isize,
+    yi: isize,
+    w: [f32; 4],
+    rows: usize,
+    cols: usize,
+    out: &mut [[f32; N]],
+) {
+    let width = img.width;
+    if xi < 0 || yi < 0 || xi as usize + cols >= width || yi as usize + rows >= img.height {
+        sample_clamped(img, xi, yi, w, rows, cols, out);
+        return;
+    }
+    let (x0, y0) = (xi as usize, yi as usize);
+    for (j, row) in out.iter_mut().enumerate().take(rows) {
+        let a = &img.data[(y0 + j) * width + x0..][..cols + 1];
+        let b = &img.data[(y0 + j + 1) * width + x0..][..cols + 1];
+        for i in 0..cols {
+            row[i] = w[0] * a[i] as f32
+                + w[1] * a[i + 1] as f32
+                + w[2] * b[i] as f32
+                + w[3] * b[i + 1] as f32;
+        }
+    }
+}
+
 /// Samples the (2r+1)-row window centred at (x, y) into `out`, all `W` columns of each row
 /// (the columns past the window's side hold real image values too: the template's zero
 /// gradients there cancel them).
-#[inline]
+#[inline(always)]
 fn sample_window<const W: usize>(img: &GrayImage, x: f32, y: f32, r: usize, out: &mut Rows<W>) {
     let (xi, yi, w) = corner_and_weights(x, y, r);
-    let side = 2 * r + 1;
-    let width = img.width;
-    if xi >= 0 && yi >= 0 && xi as usize + W < width && yi as usize + side < img.height {
-        let (x0, y0) = (xi as usize, yi as usize);
-        for (j, row) in out.iter_mut().enumerate().take(side) {
-            let a = &img.data[(y0 + j) * width + x0..][..W + 1];
-            let b = &img.data[(y0 + j + 1) * width + x0..][..W + 1];
-            for i in 0..W {
-                row[i] = w[0] * a[i] as f32
-                    + w[1] * a[i + 1] as f32
-                    + w[2] * b[i] as f32
-                    + w[3] * b[i + 1] as f32;
-            }
-        }
-        return;
-    }
-    sample_clamped(img, xi, yi, w, side, W, out);
+    sample_block(img, xi, yi, w, 2 * r + 1, W, out);
 }
 
 /// Whether (x, y) lies inside the image with a `m`-pixel margin.
@@ -147,21 +163,7 @@ fn make_template<const W: usize>(
     let (xi, yi, w) = corner_and_weights(x, y, h + 1);
     let side = 2 * h + 1;
     let n = side + 2;
-    if xi >= 0 && yi >= 0 && xi as usize + n < img.width && yi as usize + n < img.height {
-        let (x0, y0, width) = (xi as usize, yi as usize, img.width);
-        for (j, row) in big.iter_mut().enumerate().take(n) {
-            let a = &img.data[(y0 + j) * width + x0..][..n + 1];
-            let b = &img.data[(y0 + j + 1) * width + x0..][..n + 1];
-            for i in 0..n {
-                row[i] = w[0] * a[i] as f32
-                    + w[1] * a[i + 1] as f32
-                    + w[2] * b[i] as f32
-                    + w[3] * b[i + 1] as f32;
-            }
-        }
-    } else {
-        sample_clamped(img, xi, yi, w, n, n, &mut big);
-    }
+    sample_block(img, xi, yi, w, n, n, &mut big);
     let (mut sxx, mut sxy, mut syy) = (0f32, 0f32, 0f32);
     for j in 0..side {
         for i in 0..side {
