@@ -43,6 +43,8 @@ const FAR: f64 = 200.0;
 const SLOT: u64 = 256;
 /// Longest wait for one frame from the device.
 const FRAME_TIMEOUT: Duration = Duration::from_secs(60);
+/// Longest wait for a finished frame's map callbacks to report (see `collect`).
+const CALLBACK_WAIT: Duration = Duration::from_secs(5);
 
 /// Optional outputs besides the gray image, fixed at construction.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -1182,6 +1184,17 @@ impl Renderer {
             })
             .map_err(|e| RenderError::Device(format!("waiting for a frame: {e}")))?;
         let want = slot.buffers().count() as u32;
+        // Where threads share the device (the tests do), another thread's poll may be the one
+        // running our map callbacks and may not have finished when ours returns: wait until
+        // every callback has reported, within a bound.
+        let reported = |slot: &Slot| {
+            slot.mapped_ok.load(Ordering::SeqCst) + slot.mapped_err.load(Ordering::SeqCst)
+        };
+        let until = std::time::Instant::now() + CALLBACK_WAIT;
+        while reported(slot) < want && std::time::Instant::now() < until {
+            let _ = self.gpu.device.poll(wgpu::PollType::Poll);
+            std::thread::yield_now();
+        }
         if slot.mapped_err.load(Ordering::SeqCst) > 0
             || slot.mapped_ok.load(Ordering::SeqCst) != want
         {
