@@ -135,8 +135,10 @@ fn a_hung_child_is_killed_and_reported_with_its_stderr() {
     };
     let t = Instant::now();
     let err = PhysicsClient::start("<mujoco/>", &opts).unwrap_err();
+    // Far below the child's 30 s sleep, with room for a loaded machine (it once took over
+    // 2 s at load 5: spawning, killing and reaping all wait for a core).
     assert!(
-        t.elapsed() < Duration::from_secs(2),
+        t.elapsed() < Duration::from_secs(5),
         "took {:?}",
         t.elapsed()
     );
