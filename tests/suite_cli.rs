@@ -172,7 +172,7 @@ fn a_scene_that_does_not_load_fails_the_suite_and_names_the_line() {
 }
 
 #[test]
-fn several_seeds_fly_into_their_own_folders_and_the_baseline_must_match_them() {
+fn several_seeds_fly_into_their_own_folders_and_the_baseline_sets_how_many() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let a = short_scene(d, "office_hover.toml", "hover_a", 3.0);
@@ -217,11 +217,31 @@ fn several_seeds_fly_into_their_own_folders_and_the_baseline_must_match_them() {
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("| hover_a | PASS 2/2 |"), "{report}");
 
+    // Without --seeds, the suite flies as many as the baseline's medians are over.
+    let o = suite(
+        &[
+            "--nav",
+            "truth",
+            "--baseline",
+            &s(&base),
+            "--out",
+            &s(&d.join("default")),
+        ],
+        &[&a],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        d.join(format!("default/hover_a/seed-{}", seed + 1))
+            .is_dir()
+    );
+
     // One seed against a two-seed baseline: refused before anything flies.
     let o = suite(
         &[
             "--nav",
             "truth",
+            "--seeds",
+            "1",
             "--baseline",
             &s(&base),
             "--out",

@@ -33,9 +33,9 @@ pub struct SuiteArgs {
     /// Fly each scene at N seeds: its own, then the next N−1. A scene passes when most of its
     /// seeds do, and every metric is the median over the seeds, so one chaotic run (a
     /// rounding change can flip a marginal scene) cannot move the baseline gate. The
-    /// baseline must have been taken with the same N.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100), value_name = "N")]
-    pub seeds: u32,
+    /// baseline must have been taken with the same N [default: the baseline's N, else 1].
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=100), value_name = "N")]
+    pub seeds: Option<u32>,
     /// Fly only shard I of N (every N-th scene of the sorted list, from the I-th), for a CI
     /// matrix; merge the shards' suite.json files afterwards with --merge.
     #[arg(long, value_parser = suite::parse_shard, value_name = "I/N")]
@@ -68,21 +68,37 @@ pub fn run(args: &SuiteArgs) -> Result<ExitCode> {
     } else {
         bail!("{}: no such baseline file", args.baseline.display());
     };
+    // Unless told otherwise, fly as many seeds as the baseline's medians are over.
+    let seeds = args
+        .seeds
+        .map_or_else(|| baseline.as_ref().map_or(1, |b| b.seeds), |n| n as usize);
     if let Some(b) = &baseline
         && args.merge.is_empty()
         && !args.update_baseline
-        && b.seeds != args.seeds as usize
+        && b.seeds != seeds
     {
         bail!(
             "{} holds medians over {} seed(s) per scene; fly with --seeds {} (or retake it with --update-baseline --seeds {})",
             args.baseline.display(),
             b.seeds,
             b.seeds,
-            args.seeds
+            seeds
+        );
+    }
+    if let Some(b) = &baseline
+        && args.merge.is_empty()
+        && !args.update_baseline
+        && b.nav != args.nav.source().1
+    {
+        bail!(
+            "{} was taken with --nav {}; fly with --nav {} (or name another --baseline)",
+            args.baseline.display(),
+            b.nav,
+            b.nav
         );
     }
     let results = if args.merge.is_empty() {
-        fly(args)?
+        fly(args, seeds)?
     } else {
         SuiteResults::merge(
             args.merge
@@ -164,7 +180,7 @@ pub fn run(args: &SuiteArgs) -> Result<ExitCode> {
     })
 }
 
-fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
+fn fly(args: &SuiteArgs, seeds: usize) -> Result<SuiteResults> {
     let paths = if args.scenes.is_empty() {
         vec![PathBuf::from("scenes")]
     } else {
@@ -181,8 +197,8 @@ fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
     eprintln!(
         "suite: {} scenes{}, {jobs} at a time, nav {nav_name}{}",
         files.len(),
-        if args.seeds > 1 {
-            format!(" × {} seeds", args.seeds)
+        if seeds > 1 {
+            format!(" × {seeds} seeds")
         } else {
             String::new()
         },
@@ -193,11 +209,10 @@ fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
     let cancel = crate::progress::interrupt_flag();
     let b1 = Arc::clone(&bars);
     let b2 = Arc::clone(&bars);
-    let n_seeds = args.seeds;
     let opts = SuiteOptions {
         nav,
         jobs,
-        seeds: args.seeds as usize,
+        seeds,
         out: args.out.clone(),
         cancel: Some(Arc::clone(&cancel)),
         progress: Some(Box::new(move |name, duration| {
@@ -206,7 +221,7 @@ fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
             (cb, finish)
         })),
         on_done: Some(Box::new(move |r| {
-            let seed = match (n_seeds, r.seeds.first()) {
+            let seed = match (seeds, r.seeds.first()) {
                 (2.., Some(s)) => format!(" seed {}", s.seed),
                 _ => String::new(),
             };
@@ -230,7 +245,7 @@ fn fly(args: &SuiteArgs) -> Result<SuiteResults> {
         build: suite::build_profile().into(),
         shard: args.shard.map(|(i, n)| format!("{i}/{n}")),
         interrupted: cancel.load(std::sync::atomic::Ordering::Relaxed),
-        seeds: args.seeds as usize,
+        seeds,
         scenes,
     })
 }
