@@ -75,27 +75,9 @@ pub fn run(args: &SuiteArgs) -> Result<ExitCode> {
     if let Some(b) = &baseline
         && args.merge.is_empty()
         && !args.update_baseline
-        && b.seeds != seeds
     {
-        bail!(
-            "{} holds medians over {} seed(s) per scene; fly with --seeds {} (or retake it with --update-baseline --seeds {})",
-            args.baseline.display(),
-            b.seeds,
-            b.seeds,
-            seeds
-        );
-    }
-    if let Some(b) = &baseline
-        && args.merge.is_empty()
-        && !args.update_baseline
-        && b.nav != args.nav.source().1
-    {
-        bail!(
-            "{} was taken with --nav {}; fly with --nav {} (or name another --baseline)",
-            args.baseline.display(),
-            b.nav,
-            b.nav
-        );
+        b.admits(args.nav.source().1, seeds)
+            .with_context(|| args.baseline.display().to_string())?;
     }
     let results = if args.merge.is_empty() {
         fly(args, seeds)?

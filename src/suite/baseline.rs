@@ -219,26 +219,35 @@ impl Baseline {
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
     }
 
+    /// Whether a suite flown with `--nav nav` over `seeds` seeds per scene can be compared
+    /// with this baseline; else what to fly instead.
+    pub fn admits(&self, nav: &str, seeds: usize) -> Result<()> {
+        if nav != self.nav {
+            anyhow::bail!(
+                "the baseline was taken with --nav {}, this suite flies --nav {}: fly with --nav {} \
+                 (or name another --baseline)",
+                self.nav,
+                nav,
+                self.nav
+            );
+        }
+        if seeds != self.seeds {
+            anyhow::bail!(
+                "the baseline holds medians over {} seed(s) per scene, this suite flies {}: \
+                 fly with --seeds {} (or retake the baseline with --update-baseline --seeds {})",
+                self.seeds,
+                seeds,
+                self.seeds,
+                seeds
+            );
+        }
+        Ok(())
+    }
+
     /// Compare a suite's results. Every scene gets at most one verdict-level finding (known
     /// failure, fixed, new) plus its metric regressions and improvements.
     pub fn compare(&self, results: &SuiteResults) -> Result<Vec<Finding>> {
-        if results.nav != self.nav {
-            anyhow::bail!(
-                "the baseline was taken with --nav {}, this suite flew --nav {}",
-                self.nav,
-                results.nav
-            );
-        }
-        if results.seeds != self.seeds {
-            anyhow::bail!(
-                "the baseline holds medians over {} seed(s) per scene, this suite flew {}: \
-                 fly with --seeds {} (or retake the baseline with --update-baseline --seeds {})",
-                self.seeds,
-                results.seeds,
-                self.seeds,
-                results.seeds
-            );
-        }
+        self.admits(&results.nav, results.seeds)?;
         let mut out = Vec::new();
         for r in &results.scenes {
             let Some(b) = self.scenes.get(&r.scene) else {
