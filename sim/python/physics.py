@@ -33,7 +33,6 @@ stderr lines. End of input ends the process quietly (the bench went away: no orp
 
 import mmap
 import os
-import platform
 import select
 import struct
 import sys
@@ -125,11 +124,9 @@ def main():
     rep = np.frombuffer(shm, dtype=np.uint8, count=REP_SIZE, offset=512)
     rep_f64 = rep[0:168].view(np.float64)  # time, qpos, qvel, sensordata
     rep_i32 = rep[168:176].view(np.int32)  # contact mask, deepest geom
-    # Spinning relies on x86's ordered stores; elsewhere every hand-over sleeps on the pipe.
+    # The bench sends 0 where spinning is unsafe (it relies on x86's ordered stores).
     spin_s = int(os.environ.get("VOBENCH_PHYSICS_SPIN_US", "0")) * 1e-6
-    if platform.machine() not in ("x86_64", "AMD64"):
-        spin_s = 0.0
-    in_fd, out_fd_ = raw_in.fileno(), out_fd
+    in_fd = raw_in.fileno()
     poller = select.poll()
     poller.register(in_fd, select.POLLIN)
     clock, yield_now = time.perf_counter, os.sched_yield
@@ -201,7 +198,7 @@ def main():
         rep_i32[1] = contact_geom
         words[REP_SEQ] = seq  # after the reply: x86 keeps stores in order
         if words[BENCH_SLEEPING]:
-            os.write(out_fd_, b"\x01")
+            os.write(out_fd, b"\x01")
 
 
 if __name__ == "__main__":

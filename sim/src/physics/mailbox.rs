@@ -52,12 +52,9 @@ pub const DEFAULT_SPIN_US: u64 = 300;
 /// hand-over goes through the pipe, whose system calls order memory.
 pub const CAN_SPIN: bool = cfg!(target_arch = "x86_64");
 
-/// The spin budget in force: [`SPIN_ENV`] or [`DEFAULT_SPIN_US`], zero where spinning is
-/// unsafe.
+/// The spin budget asked for: [`SPIN_ENV`] or [`DEFAULT_SPIN_US`] (the client zeroes it
+/// where [`CAN_SPIN`] is false, and passes the child the budget in force).
 pub fn spin_budget() -> Duration {
-    if !CAN_SPIN {
-        return Duration::ZERO;
-    }
     let us = std::env::var(SPIN_ENV)
         .ok()
         .and_then(|v| v.trim().parse::<u64>().ok())
