@@ -702,6 +702,9 @@ impl CameraInLoop {
         cfg.body_from_camera = model.body_from_camera;
         cfg.max_features = scene.vo.max_features as usize;
         cfg.frontend = vo_frontend(scene.vo.frontend);
+        if let Some(p) = scene.vo.triangulation_parallax {
+            cfg.triangulation_parallax_deg = p as f64;
+        }
         // With a rangefinder, claim only metric positions (the flight controller flies on them).
         cfg.require_metric_scale = scene.rangefinder.is_some() && scene.vo.use_rangefinder;
         cfg.seed = seed;

@@ -554,6 +554,11 @@ pub struct VoSettings {
     /// Use the IMU (gyro for rotation priors, accelerometer for scale).
     #[serde(default = "yes")]
     pub use_imu: bool,
+    /// Least parallax for triangulating a map point, degrees (left out: the VO's default).
+    /// Lower makes maps sooner from little motion; higher makes them better: the points a
+    /// low gate keeps are biased near, and a young map's scale then moves.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub triangulation_parallax: Option<f32>,
 }
 
 impl Default for VoSettings {

@@ -430,6 +430,14 @@ fn sensors(c: &mut Checker) {
         );
     }
     c.in_range(root().key("vo").key("latency"), vo.latency as f64, 0.0, 1.0);
+    if let Some(p) = vo.triangulation_parallax {
+        c.in_range(
+            root().key("vo").key("triangulation_parallax"),
+            p as f64,
+            0.05,
+            10.0,
+        );
+    }
     let link = &c.s.link;
     c.in_range(root().key("link").key("rate"), link.rate as f64, 0.1, 50.0);
     c.in_range(

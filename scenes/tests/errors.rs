@@ -168,6 +168,16 @@ fn field_of_view_of_180_degrees_or_more() {
 }
 
 #[test]
+fn triangulation_parallax_out_of_range() {
+    expect(
+        "rate = 30.0\n[[mission]]",
+        "rate = 30.0\n[vo]\ntriangulation_parallax = 45.0\n[[mission]]",
+        "vo.triangulation_parallax",
+        "0.05..=10",
+    );
+}
+
+#[test]
 fn zero_camera_rate() {
     expect("rate = 30.0", "rate = 0.0", "camera.rate", "positive");
 }
