@@ -1,21 +1,19 @@
 //! `vobench run --nav truth`: the whole loop — MuJoCo physics, the JSON SITL backend, the
 //! stand-in flight controller over real MAVLink, the mission — with ground truth as a perfect
-//! VO. The drone must take off and hold still, and a rerun must be byte-identical.
+//! VO. The drone must take off and hold still, fly a tour on its planned path, and a rerun must
+//! be byte-identical.
 
 use std::path::Path;
 use std::process::Command;
 
 fn fly(out: &Path) -> serde_json::Value {
+    fly_scene("scenes/office_hover.toml", "25", out)
+}
+
+fn fly_scene(scene: &str, duration: &str, out: &Path) -> serde_json::Value {
     let status = Command::new(env!("CARGO_BIN_EXE_vobench"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "run",
-            "scenes/office_hover.toml",
-            "--nav",
-            "truth",
-            "--duration",
-            "25",
-        ])
+        .args(["run", scene, "--nav", "truth", "--duration", duration])
         .arg("--out")
         .arg(out)
         .status()
@@ -62,4 +60,31 @@ fn the_stand_in_holds_the_default_scene_on_perfect_nav_repeatably() {
             "{f} differs between identical runs"
         );
     }
+}
+
+#[test]
+fn the_stand_in_flies_the_tour_on_its_planned_path_on_perfect_nav() {
+    // office_tour's first two legs and the turn between them: (0, 0) → (2.6, 1.0), yaw −90°,
+    // → (2.6, −2.0), past a pillar of radius 0.2 m at (1.8, −1.0), 0.8 m off the path.
+    let dir = tempfile::tempdir().unwrap();
+    let m = fly_scene("scenes/office_tour.toml", "30", dir.path());
+    assert_eq!(m["passed"], true, "{m:#}");
+    // The flight controller's own estimate, fed perfect positions, is right to a centimetre
+    // (its tilt correction once took the thrust axis for gravity: 7 cm RMS here, and a swing
+    // of half a metre past each waypoint).
+    let ekf = m["ekf"]["error_rms_m"].as_f64().unwrap();
+    assert!(ekf < 0.02, "stand-in EKF error {ekf} m RMS on perfect nav");
+    let gt = std::fs::read_to_string(dir.path().join("gt.tum")).unwrap();
+    let closest = gt
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            (v[1] - 1.8).hypot(v[2] + 1.0)
+        })
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        closest > 0.7,
+        "passed {closest:.2} m from the pillar's axis; the path keeps 0.8 m"
+    );
 }

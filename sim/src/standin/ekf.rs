@@ -7,7 +7,12 @@
 //! Position/velocity/accel-bias: three independent 3-state Kalman filters (N, E, D) driven by
 //! the IMU's specific force rotated to NED. Attitude: a complementary (Mahony) filter on the
 //! gyro and accelerometer, with yaw corrected from the external nav or compass at the time of
-//! the measurement.
+//! the measurement. While external nav steers the velocity, the accelerometer's tilt
+//! correction first removes the vehicle's own acceleration (as ArduPilot's DCM does with GPS
+//! velocity): a multirotor's accelerometer reads its thrust axis, not gravity, and taking it
+//! for gravity levelled the estimate in every sustained manoeuvre, so the filter's velocity
+//! read 10 % slow and the position loop overshot a 0.5 m move by a third, then swung back as
+//! far, with perfect navigation.
 
 use std::collections::VecDeque;
 
@@ -18,6 +23,11 @@ pub const GRAVITY: f64 = 9.80665;
 const HISTORY_US: u64 = 500_000;
 const ACCEL_NOISE: f64 = 0.35; // m/s², per √Hz-ish process noise on velocity
 const ACCEL_BIAS_WALK: f64 = 0.002;
+/// Low-pass corner of the kinematic acceleration taken from the filter's velocity, Hz.
+const KIN_ACCEL_HZ: f64 = 5.0;
+/// External nav older than this no longer steers the velocity: the tilt correction then takes
+/// the accelerometer for gravity again (the vehicle flies level, or lands).
+const KIN_ACCEL_NAV_US: u64 = 500_000;
 
 #[derive(Debug, Clone, Copy)]
 struct Axis {
@@ -97,6 +107,11 @@ pub struct Ekf {
     pos_init_h: bool,
     pos_init_v: bool,
     last_nav_meas_us: Option<u64>,
+    /// When external nav was last fused (our clock), and the velocity and low-passed
+    /// acceleration (NED) it steers, for the tilt correction.
+    last_nav_fused_us: Option<u64>,
+    kin_vel: Option<Vector3<f64>>,
+    kin_accel: Vector3<f64>,
     now_us: u64,
 }
 
@@ -118,6 +133,9 @@ impl Ekf {
             pos_init_h: false,
             pos_init_v: false,
             last_nav_meas_us: None,
+            last_nav_fused_us: None,
+            kin_vel: None,
+            kin_accel: Vector3::zeros(),
             now_us: 0,
         }
     }
@@ -140,10 +158,25 @@ impl Ekf {
         if dt > 0.0 {
             // Mahony tilt correction: the accelerometer's gravity direction vs ours. Weighted
             // down when the specific force is far from 1 g (manoeuvring, bumps).
-            let n = accel.norm();
+            let aided = self
+                .last_nav_fused_us
+                .is_some_and(|t| t_us.saturating_sub(t) < KIN_ACCEL_NAV_US);
+            let v = self.velocity();
+            match self.kin_vel {
+                Some(v0) if aided => {
+                    let alpha = dt / (dt + 1.0 / (2.0 * std::f64::consts::PI * KIN_ACCEL_HZ));
+                    self.kin_accel += alpha * ((v - v0) / dt - self.kin_accel);
+                }
+                _ => self.kin_accel = Vector3::zeros(),
+            }
+            self.kin_vel = Some(v);
+            // What gravity alone would make the accelerometer read: its reading less the
+            // vehicle's own acceleration (zero without aiding).
+            let gravity_body = accel - self.q.inverse() * self.kin_accel;
+            let n = gravity_body.norm();
             let mut corr = Vector3::zeros();
             if n > 1e-3 {
-                let meas = -accel / n; // "down" as the accelerometer sees it, body
+                let meas = -gravity_body / n; // "down" as gravity alone would read, body
                 let est = self.q.inverse() * Vector3::z(); // NED down in body
                 let w = (1.0 - ((n - GRAVITY) / GRAVITY).abs() * 5.0).clamp(0.0, 1.0);
                 let e = meas.cross(&est);
@@ -233,6 +266,7 @@ impl Ekf {
         });
         if ok {
             self.last_nav_meas_us = Some(t_us);
+            self.last_nav_fused_us = Some(self.now_us);
             self.pos_init_h |= use_.horizontal;
             self.pos_init_v |= use_.vertical;
         }
@@ -484,6 +518,58 @@ mod tests {
         );
         assert!((e.velocity().x - 1.0).abs() < 0.02);
         assert!(e.healthy());
+    }
+
+    #[test]
+    fn a_sustained_acceleration_does_not_level_the_attitude_or_slow_the_velocity() {
+        // A quad pitched 5.7° nose down speeds up north at 1 m/s² for 3 s. Its accelerometer
+        // reads the thrust axis (no drag), not gravity; the external nav gives positions at
+        // 30 Hz. Taken for gravity, that reading levelled the estimate within seconds.
+        let a = 1.0;
+        let pitch = -(a / GRAVITY).atan();
+        let q_true = UnitQuaternion::from_euler_angles(0.0, pitch, 0.0);
+        let f_body = Vector3::new(0.0, 0.0, -(a * a + GRAVITY * GRAVITY).sqrt());
+        let mut e = Ekf::new();
+        let dt = 1.0 / 1200.0;
+        let fuse = |e: &mut Ekf, t: u64, n: f64, first: bool| {
+            let both = PosFusion {
+                horizontal: true,
+                vertical: true,
+            };
+            e.fuse_nav_position(t, Vector3::new(n, 0.0, -1.0), 0.01, both, first);
+        };
+        // At rest, level, for 2 s; then the push.
+        for k in 1..=2400u64 {
+            let t = k * 1_000_000 / 1200;
+            e.predict(t, dt, Vector3::zeros(), level_accel());
+            e.fuse_yaw(t, 0.0, 1.0);
+            if k % 40 == 0 {
+                fuse(&mut e, t, 0.0, k == 40);
+            }
+        }
+        // Pitch over (the gyro sees the rotation), then accelerate.
+        let mut t_us = 2400 * 1_000_000 / 1200;
+        for _ in 0..120 {
+            t_us += 833;
+            e.predict(t_us, dt, Vector3::new(0.0, pitch / 0.1, 0.0), level_accel());
+        }
+        let (mut n, mut v) = (0.0, 0.0);
+        for k in 1..=3600u64 {
+            t_us += 833;
+            n += v * dt + 0.5 * a * dt * dt;
+            v += a * dt;
+            e.predict(t_us, dt, Vector3::zeros(), f_body);
+            if k % 40 == 0 {
+                fuse(&mut e, t_us, n, false);
+            }
+        }
+        let tilt_err = (e.attitude().inverse() * q_true).angle().to_degrees();
+        assert!(tilt_err < 0.5, "attitude off by {tilt_err:.2}°");
+        assert!(
+            (e.velocity().x - v).abs() < 0.02 * v,
+            "velocity {:.3} vs {v:.3}",
+            e.velocity().x
+        );
     }
 
     #[test]
