@@ -27,7 +27,9 @@ fn dimmer_light_makes_the_office_hover_drift_more() {
     let o = sweep(&[
         scene.to_str().unwrap(),
         "--param",
-        "light_scale=1,0.9",
+        // A 10 % dimmer office is within the seed-to-seed spread of a 10 s hover (drift
+        // 0.016 → 0.018 m over 3 seeds); at 70 % the VO cannot hold it at all.
+        "light_scale=1,0.7",
         "--jobs",
         "2",
         "--out",
@@ -49,7 +51,7 @@ fn dimmer_light_makes_the_office_hover_drift_more() {
         // Worse drift, or worse still: it never held at all (the VO never got going).
         (Some(dim), _) => assert!(
             dim > full,
-            "drift {dim} m at 0.9 light is not worse than {full} m at full light"
+            "drift {dim} m at 0.7 light is not worse than {full} m at full light"
         ),
         (None, failed) => assert!(failed > 0, "{}", text(&o)),
     }
@@ -62,8 +64,8 @@ fn dimmer_light_makes_the_office_hover_drift_more() {
         "{csv}"
     );
     // Each run keeps the exact scene it flew, with the light scaled.
-    let flown = std::fs::read_to_string(out.join("office_hover-0p9/scene.toml")).unwrap();
-    assert!(flown.contains("intensity = 1.08"), "{flown}");
+    let flown = std::fs::read_to_string(out.join("office_hover-0p7/scene.toml")).unwrap();
+    assert!(flown.contains("intensity = 0.84"), "{flown}");
     assert!(text(&o).contains("light_scale"), "{}", text(&o));
 }
 
