@@ -5,6 +5,11 @@
 //! Poses are world → camera (`x_c = R x_w + t`); observations are normalised image points
 //! (z = 1). The first `fixed` poses stay put: two fixed poses remove the seven-degree gauge
 //! freedom (rotation, translation and scale) a monocular window has.
+//!
+//! [`RotationLink`]s tie pairs of poses to the gyro's rotation between them. Vision alone lets
+//! a window turn where the picture is ambiguous — a camera flying at a textured wall trades
+//! yaw for sideways motion — and each adjustment then handed the next frames a turned map
+//! (11° in 4 s); the gyro knows better over a keyframe interval.
 
 use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Matrix3x6, Rotation3, Vector2};
 use nalgebra::{Matrix6x3, Vector3, Vector6};
@@ -18,6 +23,25 @@ pub struct Observation {
     pub point: usize,
     /// Normalised image coordinates (x/z, y/z).
     pub xy: Vector2<f64>,
+}
+
+/// The gyro's rotation cam_j ← cam_i between poses `i` and `j` of the window, with its weight
+/// against a reprojection residual (the squared ratio of the image noise, normalised, to the
+/// rotation's 1σ in radians).
+#[derive(Clone, Copy, Debug)]
+pub struct RotationLink {
+    pub i: usize,
+    pub j: usize,
+    pub r_ji: Rotation3<f64>,
+    pub weight: f64,
+}
+
+impl RotationLink {
+    /// How far the poses' relative rotation is from the gyro's (axis-angle, rad).
+    fn error(&self, poses: &[PoseCw]) -> Vector3<f64> {
+        let rel = Rotation3::from_matrix_unchecked(poses[self.j].r * poses[self.i].r.transpose());
+        (self.r_ji.inverse() * rel).scaled_axis()
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -62,8 +86,19 @@ fn residual(
     Some((Vector2::new(c.x / c.z - xy.x, c.y / c.z - xy.y), c))
 }
 
-fn cost(poses: &[PoseCw], points: &[Vector3<f64>], obs: &[Observation], k: f64) -> f64 {
-    obs.iter()
+fn cost(
+    poses: &[PoseCw],
+    points: &[Vector3<f64>],
+    obs: &[Observation],
+    links: &[RotationLink],
+    k: f64,
+) -> f64 {
+    let gyro: f64 = links
+        .iter()
+        .map(|l| 0.5 * l.weight * l.error(poses).norm_squared())
+        .sum();
+    gyro + obs
+        .iter()
         .map(
             |o| match residual(&poses[o.pose], &points[o.point], &o.xy) {
                 Some((r, _)) => 0.5 * huber(r.norm_squared(), k).0,
@@ -71,21 +106,23 @@ fn cost(poses: &[PoseCw], points: &[Vector3<f64>], obs: &[Observation], k: f64) 
                 None => 0.5 * huber(1.0, k).0,
             },
         )
-        .sum()
+        .sum::<f64>()
 }
 
-/// Refines `poses[fixed..]` and all `points` in place. Observations of unknown poses or points
-/// are an error of the caller and panic.
+/// Refines `poses[fixed..]` and all `points` in place, against the observations and the gyro's
+/// `links`. Observations or links of unknown poses or points are an error of the caller and
+/// panic.
 pub fn bundle_adjust(
     poses: &mut [PoseCw],
     points: &mut [Vector3<f64>],
     obs: &[Observation],
+    links: &[RotationLink],
     params: &BundleParams,
 ) -> BundleReport {
     let fixed = params.fixed.max(1).min(poses.len());
     let n_free = poses.len() - fixed;
     let k = params.huber;
-    let initial_cost = cost(poses, points, obs, k);
+    let initial_cost = cost(poses, points, obs, links, k);
     let mut report = BundleReport {
         iterations: 0,
         initial_cost,
@@ -148,6 +185,23 @@ pub fn bundle_adjust(
                 blk += w * jt * jcam[i];
                 let mut bb = bc.rows_mut(a, 6);
                 bb -= w * jt * res[i];
+            }
+        }
+        // The gyro links: e(ω_i, ω_j) ≈ e + r_jiᵀ ω_j − ω_i for left-multiplied rotation steps.
+        for l in links {
+            let e = l.error(poses);
+            let jj = l.r_ji.inverse().into_inner();
+            let ji = -Matrix3::identity();
+            let free = |p: usize| (p >= fixed).then(|| 6 * (p - fixed) + 3);
+            for (pa, ja) in [(l.i, ji), (l.j, jj)] {
+                let Some(a) = free(pa) else { continue };
+                let mut bb = bc.rows_mut(a, 3);
+                bb -= l.weight * ja.transpose() * e;
+                for (pb, jb) in [(l.i, ji), (l.j, jj)] {
+                    let Some(b) = free(pb) else { continue };
+                    let mut blk = u.view_mut((a, b), (3, 3));
+                    blk += l.weight * ja.transpose() * jb;
+                }
             }
         }
         // Try steps with growing damping until the cost falls.
@@ -220,7 +274,7 @@ pub fn bundle_adjust(
                 }
                 new_points[j] += v_inv[j] * b;
             }
-            let c = cost(&new_poses, &new_points, obs, k);
+            let c = cost(&new_poses, &new_points, obs, links, k);
             if c < cur {
                 poses.copy_from_slice(&new_poses);
                 points.copy_from_slice(&new_points);
@@ -326,6 +380,64 @@ mod tests {
         }
     }
 
+    /// The gyro's true rotations between neighbours of a window.
+    fn links(poses: &[PoseCw], weight: f64) -> Vec<RotationLink> {
+        (1..poses.len())
+            .map(|j| RotationLink {
+                i: j - 1,
+                j,
+                r_ji: Rotation3::from_matrix_unchecked(poses[j].r * poses[j - 1].r.transpose()),
+                weight,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn gyro_links_agree_with_a_true_window_and_hold_its_rotation_where_vision_is_weak() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (truth, pts) = scene(&mut rng, 5, 60);
+        let params = BundleParams {
+            huber: 2.0 / 320.0,
+            max_iterations: 50,
+            fixed: 2,
+        };
+        // True links cost nothing at the truth and do not stop convergence to it.
+        let obs = observe(&truth, &pts);
+        let (mut poses, mut points) = (truth.clone(), pts.clone());
+        perturb(&mut rng, &mut poses, &mut points, 2);
+        let rep = bundle_adjust(&mut poses, &mut points, &obs, &links(&truth, 10.0), &params);
+        assert!(rep.final_cost < 1e-14, "{rep:?}");
+        for (p, t) in poses.iter().zip(&truth) {
+            assert!(
+                pose_err(p, t).1 < 1e-6,
+                "rotation off {} rad",
+                pose_err(p, t).1
+            );
+        }
+        // Six points seen through 3 mrad of noise leave the newest poses' rotations loose;
+        // the gyro's links (1σ 0.5 mrad against 2 mrad of image noise) pull them in.
+        let few = &pts[..6];
+        let mut noisy = observe(&truth, few);
+        for o in noisy.iter_mut().filter(|o| o.pose >= 2) {
+            o.xy += Vector2::new(rng.random_range(-3e-3..3e-3), rng.random_range(-3e-3..3e-3));
+        }
+        let worst = |with: &[RotationLink]| {
+            let (mut poses, mut points) = (truth.clone(), few.to_vec());
+            let rep = bundle_adjust(&mut poses, &mut points, &noisy, with, &params);
+            assert!(rep.final_cost.is_finite(), "{rep:?}");
+            poses
+                .iter()
+                .zip(&truth)
+                .map(|(p, t)| pose_err(p, t).1)
+                .fold(0.0, f64::max)
+        };
+        let (alone, held) = (worst(&[]), worst(&links(&truth, (2e-3f64 / 5e-4).powi(2))));
+        assert!(
+            held < 0.5 * alone,
+            "rotation error {held} rad with the gyro, {alone} rad without"
+        );
+    }
+
     #[test]
     fn converges_from_perturbed_poses_and_points_to_the_true_ones() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -338,7 +450,7 @@ mod tests {
             max_iterations: 50,
             fixed: 2,
         };
-        let rep = bundle_adjust(&mut poses, &mut points, &obs, &params);
+        let rep = bundle_adjust(&mut poses, &mut points, &obs, &[], &params);
         assert!(rep.initial_cost > 1e-3, "{rep:?}");
         assert!(rep.final_cost < 1e-16, "{rep:?}");
         for (p, t) in poses.iter().zip(&truth) {
@@ -377,7 +489,7 @@ mod tests {
                 max_iterations: 50,
                 fixed: 2,
             };
-            bundle_adjust(&mut poses, &mut points, obs, &params);
+            bundle_adjust(&mut poses, &mut points, obs, &[], &params);
             poses
                 .iter()
                 .zip(&truth)
@@ -410,7 +522,7 @@ mod tests {
             max_iterations: 20,
             fixed: 2,
         };
-        let rep = bundle_adjust(&mut poses, &mut points, &obs, &params);
+        let rep = bundle_adjust(&mut poses, &mut points, &obs, &[], &params);
         assert_eq!(&poses[..2], &held[..]);
         assert!(rep.final_cost < rep.initial_cost);
     }

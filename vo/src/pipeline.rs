@@ -55,7 +55,13 @@ pub struct VoConfig {
     pub pixel_sigma_px: f64,
     /// Median parallax needed before initialising, degrees.
     pub init_parallax_deg: f64,
-    /// Least parallax for triangulating a point, degrees.
+    /// Least parallax for triangulating a point, degrees: at initialisation each point's own,
+    /// later the baseline against the map's median depth. A trade-off, measured: at 1° instead
+    /// of 0.5° the young map's scale holds better after take-off (a per-point gate keeps the
+    /// points whose noise made them look near; `office_tour`'s first leg read 17 % long at
+    /// 0.5°, 1–5 % at 1°) and `wall_approach` held at 7 of seeds 106–113 instead of none, but
+    /// `office_tour` then strikes at 1 of its 3 CI seeds, and the real KITTI drive's Sim(3) ATE
+    /// goes 0.119 → 0.221 m. The scene key `[vo] triangulation_parallax` sets it per scene.
     pub triangulation_parallax_deg: f64,
     /// Rotation-compensated median parallax since the last keyframe that makes a new one.
     pub keyframe_parallax_deg: f64,
@@ -302,6 +308,10 @@ const FLOOR_SCALE_MIN_REL: f64 = 0.1;
 const LOST_ROT_VAR: f64 = 1.0;
 /// Levenberg–Marquardt iterations of the local bundle adjustment at each keyframe.
 const BA_ITERATIONS: usize = 5;
+/// 1σ of the gyro's rotation between keyframes in the bundle adjustment: a floor, rad…
+const BA_GYRO_SIGMA_RAD: f64 = 5e-4;
+/// …plus an unmodelled bias of this much per second (0.1°/s; an uncalibrated MEMS gyro's).
+const BA_GYRO_DRIFT_RAD_S: f64 = 1.75e-3;
 
 /// The visual odometry. Feed frames in capture order with [`Vo::process`].
 pub struct Vo {
@@ -912,6 +922,7 @@ impl Vo {
                 self.tracks
                     .iter()
                     .filter_map(|t| t.init_x.map(|x| (t.id, x.xy()))),
+                None,
             );
         }
         for t in &mut self.tracks {
@@ -949,7 +960,7 @@ impl Vo {
             let up = self.up_world();
             self.push_height(self.body_in_world(&reference), &up, r, at, at);
         }
-        self.new_keyframe();
+        self.new_keyframe(self.gyro_since_ref);
         true
     }
 
@@ -1079,11 +1090,21 @@ impl Vo {
         if !want {
             return None;
         }
-        self.new_keyframe();
+        self.new_keyframe(self.gyro_since_kf);
         Some(p)
     }
 
-    fn new_keyframe(&mut self) {
+    /// The gyro's rotation since the previous keyframe as a bundle-adjustment link: its weight
+    /// against a reprojection residual, from the gyro's doubt over that time.
+    fn gyro_link(&self, since: GyroSince) -> Option<(Rotation3<f64>, f64)> {
+        let r = since.r?;
+        let sigma = BA_GYRO_SIGMA_RAD + BA_GYRO_DRIFT_RAD_S * since.elapsed_s;
+        let px = self.cfg.pixel_sigma_px / self.cfg.camera.focal();
+        Some((r, (px / sigma).powi(2)))
+    }
+
+    /// A new keyframe at the current pose; `gyro`: the gyro's rotation since the previous one.
+    fn new_keyframe(&mut self, gyro: GyroSince) {
         let th2 = (self.cfg.reprojection_threshold_px / self.cfg.camera.focal()).powi(2);
         let min_par = self.deg(self.cfg.triangulation_parallax_deg);
         let cur = self.pose;
@@ -1124,8 +1145,9 @@ impl Vo {
         }
         let first_new = self.next_id;
         if self.cfg.local_ba_keyframes >= 3 {
+            let gyro = self.gyro_link(gyro);
             self.window
-                .push(cur, self.tracks.iter().map(|t| (t.id, t.x.xy())));
+                .push(cur, self.tracks.iter().map(|t| (t.id, t.x.xy())), gyro);
             self.adjust_window();
         }
         self.detect(true);

@@ -4,9 +4,9 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{Rotation3, Vector2, Vector3};
 
-use crate::bundle::{BundleParams, BundleReport, Observation, bundle_adjust};
+use crate::bundle::{BundleParams, BundleReport, Observation, RotationLink, bundle_adjust};
 use crate::pnp::PoseCw;
 
 #[derive(Clone, Debug)]
@@ -14,6 +14,9 @@ struct Keyframe {
     pose: PoseCw,
     /// (track id, normalised image point), in increasing id order.
     seen: Vec<(u64, Vector2<f64>)>,
+    /// The gyro's rotation from the previous keyframe to this one (cam_this ← cam_prev) and its
+    /// weight in the adjustment ([`RotationLink::weight`]).
+    gyro: Option<(Rotation3<f64>, f64)>,
 }
 
 /// An adjustment may move a keyframe by at most this fraction of the median landmark depth…
@@ -28,6 +31,7 @@ pub struct KeyframeWindow {
     capacity: usize,
     // Scratch, reused across adjustments.
     poses: Vec<PoseCw>,
+    links: Vec<RotationLink>,
     points: Vec<Vector3<f64>>,
     obs: Vec<Observation>,
     used: Vec<u32>,
@@ -39,6 +43,7 @@ impl KeyframeWindow {
             frames: VecDeque::with_capacity(capacity + 1),
             capacity: capacity.max(2),
             poses: Vec::new(),
+            links: Vec::new(),
             points: Vec::new(),
             obs: Vec::new(),
             used: Vec::new(),
@@ -57,14 +62,21 @@ impl KeyframeWindow {
         self.frames.is_empty()
     }
 
-    /// Adds a keyframe (dropping the oldest beyond capacity); `seen` in increasing id order.
-    pub fn push(&mut self, pose: PoseCw, seen: impl Iterator<Item = (u64, Vector2<f64>)>) {
+    /// Adds a keyframe (dropping the oldest beyond capacity); `seen` in increasing id order;
+    /// `gyro`: the gyro's rotation from the previous keyframe and its weight, where known.
+    pub fn push(
+        &mut self,
+        pose: PoseCw,
+        seen: impl Iterator<Item = (u64, Vector2<f64>)>,
+        gyro: Option<(Rotation3<f64>, f64)>,
+    ) {
         if self.frames.len() == self.capacity {
             self.frames.pop_front();
         }
         self.frames.push_back(Keyframe {
             pose,
             seen: seen.collect(),
+            gyro,
         });
     }
 
@@ -149,7 +161,25 @@ impl KeyframeWindow {
                 }
             }
         }
-        let report = bundle_adjust(&mut self.poses, &mut self.points, &self.obs, params);
+        // The gyro between neighbours in the window (the oldest one's link leads outside it).
+        self.links.clear();
+        for (j, k) in self.frames.iter().enumerate().skip(1) {
+            if let Some((r_ji, weight)) = k.gyro {
+                self.links.push(RotationLink {
+                    i: j - 1,
+                    j,
+                    r_ji,
+                    weight,
+                });
+            }
+        }
+        let report = bundle_adjust(
+            &mut self.poses,
+            &mut self.points,
+            &self.obs,
+            &self.links,
+            params,
+        );
         if !self.plausible(&report) {
             return None;
         }
@@ -207,6 +237,7 @@ mod tests {
                     let c = p.apply(x);
                     (j as u64 * 2, Vector2::new(c.x / c.z, c.y / c.z))
                 }),
+                None,
             );
         }
         assert_eq!(w.len(), 3, "the oldest keyframe leaves the window");
