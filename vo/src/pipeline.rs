@@ -306,6 +306,12 @@ const REPLACE_FRAMES: usize = HEIGHT_WINDOW;
 /// Least relative doubt of a scale from the floor points under the camera.
 const FLOOR_SCALE_MIN_REL: f64 = 0.1;
 const LOST_ROT_VAR: f64 = 1.0;
+/// Position doubt a turn adds, as a random walk: this fraction of the map's median depth per
+/// √radian turned. Fitted to yaw_in_place, where claimed poses were 71 % inside 3σ (NEES 10–14)
+/// and are 100 % with this (NEES 1.5–2.3).
+const TURN_DOUBT_OF_DEPTH: f64 = 0.03;
+/// Rotation between claimed poses below which turning adds no position doubt, rad (hover jitter).
+const TURN_JITTER_RAD: f64 = 1e-3;
 /// Levenberg–Marquardt iterations of the local bundle adjustment at each keyframe.
 const BA_ITERATIONS: usize = 5;
 /// 1σ of the gyro's rotation between keyframes in the bundle adjustment: a floor, rad…
@@ -354,6 +360,10 @@ pub struct Vo {
     /// so it adds up, and a tour that comes back home has not undone it).
     scale_doubt_m: f64,
     rot_var: f64,
+    /// Position variance grown by turning since the map was made, m², and the camera rotation
+    /// of the last claimed pose it was measured from.
+    turn_var: f64,
+    turn_from: Option<Matrix3<f64>>,
     lm_at_kf: usize,
     /// Tracks right after the last keyframe's detection: what this view can hold.
     tracks_at_kf: usize,
@@ -438,6 +448,8 @@ impl Vo {
             path_since_init: 0.0,
             scale_doubt_m: 0.0,
             rot_var: 0.0,
+            turn_var: 0.0,
+            turn_from: None,
             lm_at_kf: 0,
             tracks_at_kf: 0,
             kf_t_us: 0,
@@ -945,6 +957,8 @@ impl Vo {
         self.scale.clear();
         self.path_since_init = 0.0;
         self.scale_doubt_m = 0.0;
+        self.turn_var = 0.0;
+        self.turn_from = None;
         // A new map has new units: fit its scale afresh, starting from the reference frame.
         self.heights.clear();
         self.imu_scale.clear();
@@ -1323,6 +1337,21 @@ impl Vo {
         (rel <= self.cfg.max_scale_rel_sigma).then_some((m, rel))
     }
 
+    /// The position variance turning has added since the map was made (m²), with the claimed
+    /// camera rotation `r_wc` and the scale `s` (metres per unit). Turning brings new points
+    /// into the map from little baseline, and its position wanders by a fraction of the scene's
+    /// depth per radian (yaw_in_place: 0.2 m after 90°), which no distance flown accounts for.
+    fn turn_doubt(&mut self, r_wc: &Matrix3<f64>, s: f64) -> f64 {
+        if let Some(r0) = self.turn_from {
+            let turned = Rotation3::from_matrix_unchecked(r_wc * r0.transpose()).angle();
+            let depth_m = s * self.median_depth;
+            self.turn_var +=
+                (TURN_DOUBT_OF_DEPTH * depth_m).powi(2) * (turned - TURN_JITTER_RAD).max(0.0);
+        }
+        self.turn_from = Some(*r_wc);
+        self.turn_var
+    }
+
     fn make_estimate(
         &mut self,
         t_us: u64,
@@ -1403,8 +1432,9 @@ impl Vo {
                     let local_pos = c.fixed_view::<3, 3>(0, 0).into_owned();
                     let drift = self.cfg.drift_per_distance * self.path_since_init;
                     self.rot_var += 1e-8;
+                    let turn_var = self.turn_doubt(&r_wc, s);
                     for k in 0..3 {
-                        c[(k, k)] += drift * drift + scale_doubt * scale_doubt;
+                        c[(k, k)] += drift * drift + scale_doubt * scale_doubt + turn_var;
                         c[(k + 3, k + 3)] += self.rot_var;
                     }
                     let vcov = match dt {

@@ -83,6 +83,37 @@ fn translation_is_tracked_and_a_blank_wall_is_reported_then_recovered() {
 }
 
 #[test]
+fn turning_on_the_spot_grows_the_claimed_position_doubt() {
+    // Map made sideways, then 30 frames of yaw in place (0.3 rad): the turn adds a random walk
+    // of 3 % of the map's depth (1 unit here) per √radian, which no distance flown explains.
+    let mut vo = Vo::new(VoConfig::new(camera())).unwrap();
+    let mut before = None;
+    for i in 0..40 {
+        before = Some(step(&mut vo, i, &render(&pose_at(i), false), None));
+    }
+    let before = before.unwrap();
+    let start = pose_at(39);
+    let mut after = None;
+    for k in 1..=30 {
+        let yaw = Rotation3::from_euler_angles(0.0, 0.01 * k as f64, 0.0);
+        let p = Isometry3::from_parts(
+            start.translation,
+            UnitQuaternion::from_rotation_matrix(&yaw) * start.rotation,
+        );
+        after = Some(step(&mut vo, 39 + k, &render(&p, false), None));
+    }
+    let after = after.unwrap();
+    assert_eq!(after.state, TrackingState::Tracking, "{:?}", after.state);
+    let moved = (after.pose.translation.vector - before.pose.translation.vector).norm();
+    let grown = after.pose_covariance[(0, 0)] - before.pose_covariance[(0, 0)];
+    let expected = (0.03f64).powi(2) * (0.3 - 30.0 * 1e-3);
+    assert!(
+        grown > 0.5 * expected,
+        "x variance grew {grown} over a 0.3 rad turn (moved {moved} units); expected ~{expected}"
+    );
+}
+
+#[test]
 fn frozen_camera_stops_the_pose_claim() {
     let mut vo = Vo::new(VoConfig::new(camera())).unwrap();
     let mut i = 0;
