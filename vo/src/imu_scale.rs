@@ -1,9 +1,9 @@
 //! Metric scale from the accelerometer: over a sliding window of tracked frames, the map's
-//! body positions (units) must follow what the specific force, turned into the world by the
-//! gyro-propagated rotation and with gravity added back, integrates to (metres, `P_k`). A
-//! least-squares fit of
+//! camera positions (units) must follow what the specific force, turned into the world by the
+//! gyro-propagated rotation and with gravity added back, integrates to (metres, `P_k`), less
+//! the camera mount's lever arm turning with the body (metres, `L_k`). A least-squares fit of
 //!
-//! `x_k − x_0 = λ · P_k + u · T_k + ½ e · T_k²`
+//! `x_k − x_0 = λ · (P_k − (L_k − L_0)) + u · T_k + ½ e · T_k²`
 //!
 //! gives λ = 1/s (units per metre) with the window's unknown start velocity and a constant
 //! world acceleration error (accelerometer bias, a tilted gravity direction). It is the
@@ -32,13 +32,15 @@ const MIN_EXCITATION_M: f64 = 0.03;
 const MIN_FRAMES: usize = 20;
 
 /// One frame interval of the window: its length, the world-frame velocity change and the
-/// displacement from rest it integrates to, and the map's body position at its end.
+/// displacement from rest it integrates to, and at its end the map's camera position (units)
+/// and the body's offset from the camera (metres, world).
 #[derive(Clone, Copy, Debug)]
 struct Step {
     dt: f64,
     dv: Vector3<f64>,
     dp: Vector3<f64>,
     x: Vector3<f64>,
+    lever: Vector3<f64>,
 }
 
 /// The frame a new step starts from: its time and rotation world ← body.
@@ -52,8 +54,8 @@ struct Anchor {
 #[derive(Clone, Debug)]
 pub struct ImuScale {
     window_s: f64,
-    /// Position of the frame the window starts at.
-    start: Option<Vector3<f64>>,
+    /// Camera position (units) and lever (metres) of the frame the window starts at.
+    start: Option<(Vector3<f64>, Vector3<f64>)>,
     steps: VecDeque<Step>,
     last: Option<Anchor>,
     /// Recent fits of this map: (time, scale, relative 1σ).
@@ -104,17 +106,18 @@ impl ImuScale {
 
     /// One frame: its capture time, the IMU samples since the previous frame and the last
     /// sample before them (`held`, which holds until the batch's first), and — where the map
-    /// placed the body — its rotation world ← body and position (units). `up` is the VO
-    /// world's up (unit). A frame without a pose breaks the window.
+    /// placed the camera — the body's rotation world ← body, the camera's position (units)
+    /// and the body's offset from the camera (metres, world). `up` is the VO world's up
+    /// (unit). A frame without a pose breaks the window.
     pub fn observe(
         &mut self,
         t_us: u64,
         imu: &[ImuSample],
         held: Option<ImuSample>,
-        pose: Option<(Matrix3<f64>, Vector3<f64>)>,
+        pose: Option<(Matrix3<f64>, Vector3<f64>, Vector3<f64>)>,
         up: &Vector3<f64>,
     ) {
-        let Some((r_wb, x)) = pose else {
+        let Some((r_wb, x, lever)) = pose else {
             self.clear();
             return;
         };
@@ -127,10 +130,16 @@ impl ImuScale {
             Some(a) if usable && t_us > a.t_us && (held.is_some() || !imu.is_empty()) => {
                 let (dv, dp, r_end) = integrate(imu, held, &a, t_us, &(-G * up));
                 let dt = (t_us - a.t_us) as f64 * 1e-6;
-                self.steps.push_back(Step { dt, dv, dp, x });
+                self.steps.push_back(Step {
+                    dt,
+                    dv,
+                    dp,
+                    x,
+                    lever,
+                });
                 while self.steps.iter().map(|s| s.dt).sum::<f64>() > self.window_s {
                     let first = self.steps.pop_front().expect("non-empty");
-                    self.start = Some(first.x);
+                    self.start = Some((first.x, first.lever));
                 }
                 // The next step starts from the gyro's rotation, pulled toward the map's.
                 let pull = (r_end.inverse() * r_map).scaled_axis();
@@ -138,7 +147,7 @@ impl ImuScale {
             }
             _ => {
                 self.steps.clear();
-                self.start = Some(x);
+                self.start = Some((x, lever));
             }
         }
         self.last = Some(Anchor { t_us, r_wb: r_next });
@@ -152,7 +161,7 @@ impl ImuScale {
     /// on map) puts the map's noise in the regressor and biases `s` toward zero — by half and
     /// more on a level leg, where the vertical carries only noise.
     pub fn estimate(&self) -> Option<(f64, f64)> {
-        let x0 = self.start?;
+        let (x0, lever0) = self.start?;
         // Only a full window: a map's first second is its worst.
         let span: f64 = self.steps.iter().map(|s| s.dt).sum();
         if self.steps.len() < MIN_FRAMES || span < 0.9 * self.window_s {
@@ -167,10 +176,11 @@ impl ImuScale {
             v += s.dv;
             t += s.dt;
             let dx = s.x - x0;
+            let moved = p - (s.lever - lever0);
             extent = extent.max(dx.norm());
             for k in 0..3 {
                 let mut a = SVector::<f64, 7>::zeros();
-                a[0] = p[k];
+                a[0] = moved[k];
                 a[1 + k] = t;
                 a[4 + k] = 0.5 * t * t;
                 n += a * a.transpose();
@@ -257,7 +267,13 @@ mod tests {
                 imu_t += 2_500;
             }
             let x = Vector3::new(pos(t_us as f64 * 1e-6) / unit, 0.0, 0.0);
-            est.observe(t_us, &batch, held, Some((Matrix3::identity(), x)), &up);
+            est.observe(
+                t_us,
+                &batch,
+                held,
+                Some((Matrix3::identity(), x, Vector3::zeros())),
+                &up,
+            );
             held = batch.last().copied().or(held);
             t_us += frame_us;
         }

@@ -293,9 +293,13 @@ const STILL_MIN_REF_FRAMES: u32 = 5;
 const LOST_POS_VAR: f64 = 1.0e4;
 /// Frames of (map height, rangefinder height) pairs in the scale fit.
 const HEIGHT_WINDOW: usize = 30;
-/// Relative scale doubt added per keyframe since the scale was last fitted: new points are
-/// triangulated from the current, slightly off, map, so its scale wanders.
-const SCALE_DRIFT_PER_KEYFRAME: f64 = 0.005;
+/// Relative scale doubt per √keyframe since the scale was last fitted: new points are
+/// triangulated from the current, slightly off, map, so its scale wanders as a random walk.
+/// office_tour's map moved 8.7 % in 58 keyframes between two rangefinder fits (1.1 % per
+/// √keyframe). Grown linearly (0.5 % a keyframe) the doubt claimed 25 % after 50 keyframes —
+/// 3σ of 3 m against a true error of 0.3 m — and the scale was then dropped as unknown, which
+/// failed every tour's navigation 15 s in.
+const SCALE_DRIFT_PER_KEYFRAME: f64 = 0.015;
 /// Least time between keyframes made only because the view holds few corners, µs.
 const POOR_VIEW_KEYFRAME_US: u64 = 95_000;
 /// Frames after a map is made during which a better scale re-places its whole displacement:
@@ -306,6 +310,14 @@ const REPLACE_FRAMES: usize = HEIGHT_WINDOW;
 /// Least relative doubt of a scale from the floor points under the camera.
 const FLOOR_SCALE_MIN_REL: f64 = 0.1;
 const LOST_ROT_VAR: f64 = 1.0;
+/// Longest a map is held through a turn without a pose from it, µs.
+const HOLD_MAX_US: u64 = 3_000_000;
+/// How fast a hovering body may drift while the map is held through a turn, m/s (the claimed
+/// position's 1σ grows by this much a second).
+const HOLD_DRIFT_M_S: f64 = 0.1;
+/// How fast the body may have moved, unseen, while the VO was lost, m/s: the doubt a
+/// re-initialised map inherits grows by this much per second of loss.
+const LOST_DRIFT_M_S: f64 = 0.5;
 /// Position doubt a turn adds, as a random walk: this fraction of the map's median depth per
 /// √radian turned. Fitted to yaw_in_place, where claimed poses were 71 % inside 3σ (NEES 10–14)
 /// and are 100 % with this (NEES 1.5–2.3).
@@ -351,8 +363,11 @@ pub struct Vo {
     scale: ScaleEstimator,
     scale_scratch: Vec<[f64; 3]>,
     pnp_scratch: PnpScratch,
-    out_pos: Vector3<f64>,
-    prev_internal_body: Vector3<f64>,
+    /// The camera centre claimed, metres (world); the body is claimed a lever arm from it.
+    out_cam: Vector3<f64>,
+    /// The camera centre in the map (units) at the last claimed pose.
+    prev_internal_cam: Vector3<f64>,
+    /// The body position claimed at the last frame, metres.
     prev_out_pos: Vector3<f64>,
     path_since_init: f64,
     /// What the scale's doubt can have put into the position since the map was made, m: each
@@ -364,6 +379,15 @@ pub struct Vo {
     /// of the last claimed pose it was measured from.
     turn_var: f64,
     turn_from: Option<Matrix3<f64>>,
+    /// Position variance carried into this map from before a loss, m²: the output goes on
+    /// from where the last map left it, error included.
+    carried_var: f64,
+    /// The last claimed position's variance (largest axis), m², and its time, µs.
+    last_claim: Option<(f64, u64)>,
+    /// Since when the map is held through a turn ([`Vo::hold_through_turn`]), µs.
+    held_since_us: Option<u64>,
+    /// Cells of the 4×4 grid the last pose's inliers covered.
+    spread_cells: usize,
     lm_at_kf: usize,
     /// Tracks right after the last keyframe's detection: what this view can hold.
     tracks_at_kf: usize,
@@ -388,7 +412,7 @@ pub struct Vo {
     /// keyframe threshold (at most one): a view too poor in corners to hold `max_features`
     /// makes a keyframe at every frame, and each adds little new map.
     keyframes_since_fit: f64,
-    /// Output and internal body positions at the current map's reference frame.
+    /// Output (metres) and internal (units) camera centres at the current map's reference frame.
     out_at_init: Vector3<f64>,
     int_at_init: Vector3<f64>,
     /// The output has been placed in metres in the current map.
@@ -442,14 +466,18 @@ impl Vo {
             scale: ScaleEstimator::new(31),
             scale_scratch: Vec::new(),
             pnp_scratch: PnpScratch::default(),
-            out_pos: Vector3::zeros(),
-            prev_internal_body: Vector3::zeros(),
+            out_cam: cfg.body_from_camera.translation.vector,
+            prev_internal_cam: Vector3::zeros(),
             prev_out_pos: Vector3::zeros(),
             path_since_init: 0.0,
             scale_doubt_m: 0.0,
             rot_var: 0.0,
             turn_var: 0.0,
             turn_from: None,
+            carried_var: 0.0,
+            last_claim: None,
+            held_since_us: None,
+            spread_cells: 16,
             lm_at_kf: 0,
             tracks_at_kf: 0,
             kf_t_us: 0,
@@ -529,7 +557,7 @@ impl Vo {
         let fresh = range.filter(|r| prev_t.is_none_or(|p| r.t_us > p));
         self.cur_range = fresh.map(|r| (f64::from(r.metres), r.t_us));
         if !self.initialised_once {
-            let r_wb = self.body_in_world(&self.pose).0;
+            let r_wb = self.body_rotation(&self.pose);
             for s in f.imu {
                 let a = Vector3::from(s.accel);
                 if a.iter().all(|v| v.is_finite()) {
@@ -583,13 +611,20 @@ impl Vo {
                 Some(_) if !self.gyro_agrees_since_keyframe() => self.lose(),
                 Some(h) => {
                     info = Some(h);
+                    self.held_since_us = None;
                     kf_parallax = self.maybe_keyframe();
                     keyframe = kf_parallax.is_some();
                     if let Some((r, _)) = self.cur_range {
                         self.scale_from_range(r);
                     }
                 }
-                None => self.lose(),
+                None => match self.hold_through_turn(f.t_us) {
+                    Some((h, keyframe_now)) => {
+                        info = Some(h);
+                        keyframe = keyframe_now;
+                    }
+                    None => self.lose(),
+                },
             },
             _ => {
                 if self.try_initialise() {
@@ -607,10 +642,15 @@ impl Vo {
             // the map but stop claiming a pose until the picture moves again.
             info = None;
         }
-        let body = info.is_some().then(|| self.body_in_world(&self.pose));
+        let body = info.is_some().then(|| self.body_parts(&self.pose));
         let up = self.up_world();
-        self.imu_scale
-            .observe(f.t_us, f.imu, held_before, body, &up);
+        self.imu_scale.observe(
+            f.t_us,
+            f.imu,
+            held_before,
+            body.map(|b| (b.r_wb, b.cam, b.lever)),
+            &up,
+        );
         if let Some(body) = body {
             self.update_scale(kf_parallax, body, &up);
         }
@@ -958,21 +998,28 @@ impl Vo {
         self.path_since_init = 0.0;
         self.scale_doubt_m = 0.0;
         self.turn_var = 0.0;
+        // After a loss the output goes on from the old map's last claim: its doubt, and what the
+        // body can have moved unseen since, stay with it.
+        self.carried_var = self.last_claim.map_or(0.0, |(var, at)| {
+            let unseen =
+                LOST_DRIFT_M_S * self.last_t.unwrap_or(at).saturating_sub(at) as f64 * 1e-6;
+            var + unseen * unseen
+        });
         self.turn_from = None;
         // A new map has new units: fit its scale afresh, starting from the reference frame.
         self.heights.clear();
         self.imu_scale.clear();
         self.scale_fit = None;
         self.keyframes_since_fit = 0.0;
-        self.out_at_init = self.out_pos;
-        self.int_at_init = self.body_in_world(&reference).1;
-        self.prev_internal_body = self.int_at_init;
+        self.out_at_init = self.out_cam;
+        self.int_at_init = self.body_parts(&reference).cam;
+        self.prev_internal_cam = self.int_at_init;
         self.placed_in_map = false;
         self.heights_since_init = 0;
         self.prev_height = None;
         if let Some((r, at)) = self.init_ref_range {
             let up = self.up_world();
-            self.push_height(self.body_in_world(&reference), &up, r, at, at);
+            self.push_height(self.body_parts(&reference), &up, r, at, at);
         }
         self.new_keyframe(self.gyro_since_ref);
         true
@@ -991,7 +1038,57 @@ impl Vo {
         }
     }
 
+    /// Turning on the spot, the map's points leave the view and none can be made without a
+    /// baseline; rather than drop a map whose scale is known (a new one's is not, and the
+    /// flight controller fails safe), hold it: the body stays where it was, the camera turns
+    /// by the gyro — and moves on its mount's lever, the baseline from which the points coming
+    /// into view are triangulated in the same map and scale. Keyframes keep coming at the
+    /// poor-view rate. Held for at most [`HOLD_MAX_US`], while the image still tracks (a
+    /// blank, dark or frozen picture is a loss), with the claimed position's doubt growing at
+    /// [`HOLD_DRIFT_M_S`]. Returns the held pose's information and whether a keyframe was made.
+    fn hold_through_turn(&mut self, t_us: u64) -> Option<(Matrix6<f64>, bool)> {
+        let r_cw = self.rot_prior?.r;
+        let (s, _) = self.scale_now()?;
+        let since = *self.held_since_us.get_or_insert(t_us);
+        let held_s = t_us.saturating_sub(since) as f64 * 1e-6;
+        if self.tracks.len() < 2 * self.cfg.min_inliers
+            || self.frozen_frames > 0
+            || t_us.saturating_sub(since) > HOLD_MAX_US
+        {
+            return None;
+        }
+        // Body (map units) = camera centre + lever (metres) / scale, before and after.
+        let t_cb = self.cfg.body_from_camera.inverse().translation.vector;
+        let r_wc_old = self.pose.r.transpose();
+        let body = self.pose.center() + r_wc_old * t_cb / s;
+        let c_new = body - r_cw.transpose() * t_cb / s;
+        self.pose = PoseCw {
+            r: r_cw,
+            t: -(r_cw * c_new),
+        };
+        for t in &mut self.tracks {
+            t.inlier = false;
+        }
+        let sigma_t = (HOLD_DRIFT_M_S * held_s).max(0.01) / s;
+        let sigma_r = self.cfg.gyro_prior_sigma_rad;
+        let cov = Matrix6::from_diagonal(&nalgebra::Vector6::new(
+            sigma_r * sigma_r,
+            sigma_r * sigma_r,
+            sigma_r * sigma_r,
+            sigma_t * sigma_t,
+            sigma_t * sigma_t,
+            sigma_t * sigma_t,
+        ));
+        let since_kf = self.last_t.unwrap_or(0).saturating_sub(self.kf_t_us);
+        let keyframe = since_kf >= POOR_VIEW_KEYFRAME_US;
+        if keyframe {
+            self.new_keyframe(self.gyro_since_kf);
+        }
+        Some((cov.try_inverse()?, keyframe))
+    }
+
     fn lose(&mut self) {
+        self.held_since_us = None;
         self.state = TrackingState::Lost;
         self.window.clear();
         for t in &mut self.tracks {
@@ -1057,7 +1154,8 @@ impl Vo {
                 t.landmark = None; // an outlier: drop its point, it may be re-triangulated
             }
         }
-        if cells.iter().filter(|c| **c).count() < self.cfg.min_spread_cells {
+        self.spread_cells = cells.iter().filter(|c| **c).count();
+        if self.spread_cells < self.cfg.min_spread_cells {
             return None;
         }
         self.pose = res.pose;
@@ -1100,6 +1198,10 @@ impl Vo {
         let want = p > self.deg(self.cfg.keyframe_parallax_deg)
             || (thinned && p > tri_half)
             || (poor && p > tri_half && since_kf_us >= POOR_VIEW_KEYFRAME_US)
+            // The map's points bunch up on one side (a turn sweeps them out of view): detect
+            // and anchor on the other before the pose loses its spread.
+            || (self.spread_cells <= self.cfg.min_spread_cells + 2
+                && since_kf_us >= POOR_VIEW_KEYFRAME_US)
             || n_lm < 2 * self.cfg.min_inliers;
         if !want {
             return None;
@@ -1218,13 +1320,15 @@ impl Vo {
         // The floor is level in the world, not against a tilted drone's beam: heights are
         // taken along the map's down (in this camera's frame) and the range projected on it.
         let up = self.up_world();
-        let (r_wb, _) = self.body_in_world(&self.pose);
-        let cos = -(r_wb * self.cfg.rangefinder_dir_body).dot(&up);
+        let body = self.body_parts(&self.pose);
+        let cos = -(body.r_wb * self.cfg.rangefinder_dir_body).dot(&up);
         if cos < 0.7 {
             return;
         }
         let ray = self.pose.r * -up;
-        let range = range * cos;
+        // The camera's height above the floor: the body's (the rangefinder sits at the body's
+        // centre) less the camera's height above the body.
+        let range = range * cos + body.lever.dot(&up);
         let pts: Vec<Vector3<f64>> = self
             .tracks
             .iter()
@@ -1235,13 +1339,25 @@ impl Vo {
         }
     }
 
-    /// Rotation world ← body and body position (map units) of a camera pose.
-    fn body_in_world(&self, p: &PoseCw) -> (Matrix3<f64>, Vector3<f64>) {
-        let t_wb = pose_to_isometry(p) * self.cfg.body_from_camera.inverse();
-        (
-            t_wb.rotation.to_rotation_matrix().into_inner(),
-            t_wb.translation.vector,
-        )
+    /// Rotation world ← body of a camera pose.
+    fn body_rotation(&self, p: &PoseCw) -> Matrix3<f64> {
+        self.body_parts(p).r_wb
+    }
+
+    /// A camera pose as the body's rotation, the camera centre in the map (units) and the
+    /// body's offset from the camera (metres, world). The mount's offset is in metres whatever
+    /// the map's unit, so it is added after the scale: applied inside the map, a 8 cm mount in a
+    /// map of 3.6 m per unit swung the body 0.3 m off through every 90° turn.
+    fn body_parts(&self, p: &PoseCw) -> BodyParts {
+        let t_wc = pose_to_isometry(p);
+        let t_cb = self.cfg.body_from_camera.inverse();
+        BodyParts {
+            r_wb: (t_wc.rotation * t_cb.rotation)
+                .to_rotation_matrix()
+                .into_inner(),
+            cam: t_wc.translation.vector,
+            lever: t_wc.rotation * t_cb.translation.vector,
+        }
     }
 
     /// Up in the VO world: against the mean specific force before the first map (the drone is
@@ -1256,19 +1372,20 @@ impl Vo {
     }
 
     /// A (map height, floor height) pair for the scale fit: the range along the beam, projected
-    /// on the vertical (floor level), against the body's height in map units — at the
-    /// reading's time `at_us`, interpolated from the last tracked frame's height when the
-    /// reading fell between that frame and this pose's time `t_us`.
+    /// on the vertical (floor level) and taken to the camera, against the camera's height in
+    /// map units — at the reading's time `at_us`, interpolated from the last tracked frame's
+    /// height when the reading fell between that frame and this pose's time `t_us`.
     fn push_height(
         &mut self,
-        (r_wb, c): (Matrix3<f64>, Vector3<f64>),
+        body: BodyParts,
         up: &Vector3<f64>,
         range: f64,
         at_us: u64,
         t_us: u64,
     ) {
         self.heights_since_init += 1;
-        let mut z = c.dot(up);
+        let BodyParts { r_wb, cam, lever } = body;
+        let mut z = cam.dot(up);
         if let Some((t0, z0)) = self.prev_height
             && t0 < at_us
             && at_us < t_us
@@ -1277,24 +1394,19 @@ impl Vo {
         }
         let cos = -(r_wb * self.cfg.rangefinder_dir_body).dot(up);
         if cos > 0.7 {
-            self.heights.push(z, range * cos);
+            self.heights.push(z, range * cos + lever.dot(up));
         }
     }
 
     /// After a tracked pose (`body` in the world whose up is `up`): add this frame's height
     /// pair and adopt a scale fit when it is more certain than the one in use (whose doubt
     /// grows with every keyframe, by its parallax `kf_parallax` against the keyframe threshold).
-    fn update_scale(
-        &mut self,
-        kf_parallax: Option<f64>,
-        body: (Matrix3<f64>, Vector3<f64>),
-        up: &Vector3<f64>,
-    ) {
+    fn update_scale(&mut self, kf_parallax: Option<f64>, body: BodyParts, up: &Vector3<f64>) {
         let now = self.last_t.unwrap_or(0);
         if let Some((r, at)) = self.cur_range {
             self.push_height(body, up, r, at, now);
         }
-        self.prev_height = Some((now, body.1.dot(up)));
+        self.prev_height = Some((now, body.cam.dot(up)));
         if let Some(p) = kf_parallax
             && self.scale_fit.is_some()
         {
@@ -1303,7 +1415,7 @@ impl Vo {
         }
         let current = self
             .scale_fit
-            .map(|(_, rel)| rel + SCALE_DRIFT_PER_KEYFRAME * self.keyframes_since_fit)
+            .map(|(_, rel)| scale_doubt_after(rel, self.keyframes_since_fit))
             .unwrap_or(f64::INFINITY);
         let from_height = self.heights.estimate(self.cfg.range_sigma_m);
         let from_floor = self
@@ -1333,7 +1445,7 @@ impl Vo {
     /// The scale in use and its relative 1σ now; `None` while unknown or too uncertain.
     fn scale_now(&self) -> Option<(f64, f64)> {
         let (m, rel) = self.scale_fit?;
-        let rel = rel + SCALE_DRIFT_PER_KEYFRAME * self.keyframes_since_fit;
+        let rel = scale_doubt_after(rel, self.keyframes_since_fit);
         (rel <= self.cfg.max_scale_rel_sigma).then_some((m, rel))
     }
 
@@ -1362,7 +1474,9 @@ impl Vo {
         let t_cb = self.cfg.body_from_camera.inverse();
         let t_wc = pose_to_isometry(&self.pose);
         let t_wb = t_wc * t_cb;
-        let p_int = t_wb.translation.vector;
+        let BodyParts {
+            cam: p_int, lever, ..
+        } = self.body_parts(&self.pose);
         let scale = self.scale_now();
         let metric_needed = self.cfg.require_metric_scale || self.range_seen;
         // Without a scale where metres are needed, nothing is claimed; the output waits and is
@@ -1379,14 +1493,14 @@ impl Vo {
         let scale_rel = scale.map(|(_, rel)| rel).unwrap_or(0.0);
         if let (true, Some(s)) = (tracking, s) {
             if self.placed_in_map {
-                let step = s * (p_int - self.prev_internal_body);
-                self.out_pos += step;
+                let step = s * (p_int - self.prev_internal_cam);
+                self.out_cam += step;
                 self.path_since_init += step.norm();
                 self.scale_doubt_m += scale_rel * step.norm();
             } else {
                 let placed = self.out_at_init + s * (p_int - self.int_at_init);
-                self.path_since_init += (placed - self.out_pos).norm();
-                self.out_pos = placed;
+                self.path_since_init += (placed - self.out_cam).norm();
+                self.out_cam = placed;
                 self.placed_in_map = true;
                 // Re-placed whole with this scale: its doubt covers all of it.
                 self.scale_doubt_m = scale_rel * self.path_since_init;
@@ -1394,15 +1508,16 @@ impl Vo {
             // Only claimed positions advance the output's anchor in the map: while the pose
             // is held back (the scale too doubtful, a frozen picture) the map still follows
             // the motion, and the first claim after places all of it.
-            self.prev_internal_body = p_int;
+            self.prev_internal_cam = p_int;
         }
         let s = s.unwrap_or(1.0);
-        let pose = Isometry3::from_parts(Translation3::from(self.out_pos), t_wb.rotation);
+        let out_pos = self.out_cam + lever;
+        let pose = Isometry3::from_parts(Translation3::from(out_pos), t_wb.rotation);
         let velocity = match (dt, velocity_ok) {
-            (Some(dt), true) if dt > 0.0 => (self.out_pos - self.prev_out_pos) / dt,
+            (Some(dt), true) if dt > 0.0 => (out_pos - self.prev_out_pos) / dt,
             _ => Vector3::zeros(),
         };
-        self.prev_out_pos = self.out_pos;
+        self.prev_out_pos = out_pos;
         let info = if tracking { info } else { None };
         let scale_doubt = self.scale_doubt_m;
 
@@ -1417,24 +1532,26 @@ impl Vo {
                     let mut j = Matrix6::zeros();
                     j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-r_wc));
                     j.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-r_wc));
-                    // Camera → body: p_b = p_c + R_wc t_cb.
-                    let lever = r_wc * t_cb.translation.vector;
-                    let mut jb = Matrix6::identity();
-                    jb.fixed_view_mut::<3, 3>(0, 3)
-                        .copy_from(&(-lever.cross_matrix()));
-                    let mut c = jb * j * cov_cw * j.transpose() * jb.transpose();
+                    // The camera's position in metres, then camera → body: p_b = p_c + lever,
+                    // the lever (metres) turning with the camera.
+                    let mut c = j * cov_cw * j.transpose();
                     for r in 0..3 {
                         for k in 0..6 {
                             c[(r, k)] *= s;
                             c[(k, r)] *= s;
                         }
                     }
+                    let mut jb = Matrix6::identity();
+                    jb.fixed_view_mut::<3, 3>(0, 3)
+                        .copy_from(&(-lever.cross_matrix()));
+                    let mut c = jb * c * jb.transpose();
                     let local_pos = c.fixed_view::<3, 3>(0, 0).into_owned();
                     let drift = self.cfg.drift_per_distance * self.path_since_init;
                     self.rot_var += 1e-8;
                     let turn_var = self.turn_doubt(&r_wc, s);
                     for k in 0..3 {
-                        c[(k, k)] += drift * drift + scale_doubt * scale_doubt + turn_var;
+                        c[(k, k)] +=
+                            drift * drift + scale_doubt * scale_doubt + turn_var + self.carried_var;
                         c[(k + 3, k + 3)] += self.rot_var;
                     }
                     let vcov = match dt {
@@ -1443,6 +1560,8 @@ impl Vo {
                     };
                     let q_in = (num_inliers as f64 / 80.0).min(1.0);
                     let q = (100.0 * q_in).round().clamp(1.0, 100.0) as u8;
+                    let var = c[(0, 0)].max(c[(1, 1)]).max(c[(2, 2)]);
+                    self.last_claim = Some((var, t_us));
                     (c, vcov, q)
                 }
                 None => {
@@ -1455,6 +1574,8 @@ impl Vo {
             };
         let state = if self.frozen_frames >= 2 {
             TrackingState::Lost
+        } else if self.held_since_us.is_some() && self.state == TrackingState::Tracking {
+            TrackingState::RotationOnly
         } else {
             self.state
         };
@@ -1601,6 +1722,22 @@ fn frame_identical(a: &Pyramid, b: &Pyramid) -> bool {
 fn pose_to_isometry(p: &PoseCw) -> Isometry3<f64> {
     let r = UnitQuaternion::from_matrix(&p.r);
     Isometry3::from_parts(Translation3::from(p.t), r).inverse()
+}
+
+/// The relative 1σ of a scale fitted to `rel`, `keyframes` (parallax-weighted) later.
+fn scale_doubt_after(rel: f64, keyframes: f64) -> f64 {
+    (rel * rel + SCALE_DRIFT_PER_KEYFRAME.powi(2) * keyframes).sqrt()
+}
+
+/// A camera pose taken apart for the body (see [`Vo::body_parts`]).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct BodyParts {
+    /// Rotation world ← body.
+    pub r_wb: Matrix3<f64>,
+    /// Camera centre, map units.
+    pub cam: Vector3<f64>,
+    /// Body centre less camera centre, metres, world frame.
+    pub lever: Vector3<f64>,
 }
 
 /// World → camera for a body pose and the body → camera extrinsic.

@@ -62,6 +62,7 @@ fn translation_is_tracked_and_a_blank_wall_is_reported_then_recovered() {
     let truth = pose_at(39).translation.vector.normalize();
     assert!(d.dot(&truth) > 0.98, "moved along {d}, truth {truth}");
     assert!(e.points.iter().filter(|p| p.inlier).count() >= 20);
+    let claimed_var = e.pose_covariance[(0, 0)];
 
     // A white wall: the pose claim stops on the very first frame.
     let blank = render(&pose_at(40), true);
@@ -74,12 +75,20 @@ fn translation_is_tracked_and_a_blank_wall_is_reported_then_recovered() {
     for i in 41..90 {
         let e = step(&mut vo, i, &render(&pose_at(i), false), None);
         if e.state == TrackingState::Tracking && e.quality > 0 {
-            recovered = Some(e);
+            recovered = Some((i, e));
             break;
         }
     }
-    let e = recovered.expect("did not recover after the blank wall");
+    let (i, e) = recovered.expect("did not recover after the blank wall");
     assert_eq!(e.reset_counter, 1);
+    // The output goes on from the old map's last claim, so the new map inherits its doubt and
+    // what the camera can have moved unseen (0.5 m/s over the frames since the last claim).
+    let unseen = 0.5 * (i - 39) as f64 * 0.033_333;
+    assert!(
+        e.pose_covariance[(0, 0)] > claimed_var + 0.9 * unseen * unseen,
+        "after the reset {} against {claimed_var} before the loss, {unseen} m unseen",
+        e.pose_covariance[(0, 0)]
+    );
 }
 
 #[test]
@@ -187,6 +196,58 @@ fn rangefinder_gives_metric_scale() {
     assert!(
         (est - truth).abs() < 0.1 * truth,
         "travelled {est} m since frame {k}, truth {truth} m"
+    );
+}
+
+#[test]
+fn a_camera_mounted_off_the_body_centre_turns_the_body_on_the_spot() {
+    // The camera sits 0.3 m right of the body's centre; the scale comes from the rangefinder
+    // (a map unit is not a metre). The body flies as `pose_at`, then yaws 0.3 rad on the spot:
+    // the camera swings 9 cm on its mount, the body does not move. The mount's offset is in
+    // metres; applied in map units it would move the claimed body by (scale − 1) × that swing.
+    let mount = Isometry3::translation(0.3, 0.0, 0.0);
+    let mut cfg = VoConfig::new(camera());
+    cfg.rangefinder_dir_body = Vector3::new(0.0, 1.0, 0.0);
+    cfg.body_from_camera = mount;
+    let mut vo = Vo::new(cfg).unwrap();
+    let body_at = |i: usize| pose_at(i);
+    let mut before = None;
+    for i in 0..70 {
+        let e = step(&mut vo, i, &render(&(body_at(i) * mount), false), Some(1.2));
+        before = Some(e);
+    }
+    let before = before.unwrap();
+    let ScaleStatus::Metric {
+        metres_per_unit, ..
+    } = before.scale
+    else {
+        panic!("no metric scale: {before:?}");
+    };
+    assert!(
+        (metres_per_unit - 1.0).abs() > 0.3,
+        "the map's unit should not be a metre here ({metres_per_unit} m)"
+    );
+    let start = body_at(69);
+    let mut after = None;
+    for k in 1..=30 {
+        let yaw = Rotation3::from_euler_angles(0.0, 0.01 * k as f64, 0.0);
+        let body = Isometry3::from_parts(
+            start.translation,
+            UnitQuaternion::from_rotation_matrix(&yaw) * start.rotation,
+        );
+        after = Some(step(
+            &mut vo,
+            69 + k,
+            &render(&(body * mount), false),
+            Some(1.2),
+        ));
+    }
+    let after = after.unwrap();
+    assert!(after.quality > 0, "{after:?}");
+    let moved = (after.pose.translation.vector - before.pose.translation.vector).norm();
+    assert!(
+        moved < 0.02,
+        "the body moved {moved} m while yawing on the spot ({metres_per_unit} m per unit)"
     );
 }
 
@@ -329,4 +390,72 @@ fn a_creeping_camera_is_not_claimed_still_after_its_features_are_reborn() {
             e.quality
         );
     }
+}
+
+/// Turning on the spot the map's points leave the view and no new ones can be made without a
+/// baseline. The VO holds the map (body held, camera turned by the gyro and swung on its
+/// mount) instead of dropping a map whose scale it knows: it keeps claiming, with a doubt
+/// that covers the body's true position, and never re-initialises.
+#[test]
+fn a_long_turn_on_the_spot_holds_the_map_and_keeps_claiming() {
+    let mount = Isometry3::translation(0.05, 0.0, 0.0);
+    let mut cfg = VoConfig::new(camera());
+    cfg.rangefinder_dir_body = Vector3::new(0.0, 1.0, 0.0);
+    cfg.body_from_camera = mount;
+    let mut vo = Vo::new(cfg).unwrap();
+    let frame = |vo: &mut Vo, i: usize, body: &Isometry3<f64>, omega: Vector3<f64>| {
+        vo.process(&FrameInput {
+            t_us: i as u64 * 33_333,
+            image: ImageView::new(&render(&(body * mount), false), W, H, W).unwrap(),
+            range: Some(vo::RangeReading {
+                t_us: i as u64 * 33_333,
+                metres: 1.2,
+            }),
+            imu: &gyro_for(i, omega),
+        })
+        .unwrap()
+    };
+    let rate = Vector3::new(0.0, 0.002 / 0.033_333, 0.0);
+    for i in 0..70 {
+        frame(&mut vo, i, &pose_at(i), rate);
+    }
+    let start = pose_at(69);
+    let turn = -0.03; // rad per frame, to the left (toward the side wall)
+    let (mut held, mut worst) = (0, 0.0f64);
+    let mut last = None;
+    for k in 1..=50 {
+        let yaw = Rotation3::from_euler_angles(0.0, turn * k as f64, 0.0);
+        let body = Isometry3::from_parts(
+            start.translation,
+            UnitQuaternion::from_rotation_matrix(&yaw) * start.rotation,
+        );
+        let e = frame(
+            &mut vo,
+            69 + k,
+            &body,
+            Vector3::new(0.0, turn / 0.033_333, 0.0),
+        );
+        assert!(
+            e.quality > 0,
+            "frame {k} of the turn claims nothing: {:?}",
+            e.state
+        );
+        held += usize::from(e.state == TrackingState::RotationOnly);
+        let err = (e.pose.translation.vector - start.translation.vector).norm();
+        let sigma = e.pose_covariance[(0, 0)]
+            .max(e.pose_covariance[(2, 2)])
+            .sqrt();
+        worst = worst.max(err / sigma);
+        last = Some(e);
+    }
+    let last = last.unwrap();
+    assert_eq!(last.reset_counter, 0);
+    assert!(
+        held > 0,
+        "the map never had to be held: make the turn longer"
+    );
+    assert!(
+        worst < 3.0,
+        "the claim strayed {worst}σ from the body's true position"
+    );
 }
