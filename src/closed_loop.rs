@@ -26,7 +26,7 @@ use sim::sensors::Sensors;
 use sim::sitl_json::SitlJsonBackend;
 use sim::standin::{self, StandinConfig};
 
-use crate::metrics::{TruthSample, VoSample};
+use crate::metrics::{TruthSample, VoDiag, VoSample};
 use crate::mission::{FcCommand, Mission};
 
 /// Where the external navigation comes from.
@@ -110,6 +110,8 @@ pub struct Recording {
     /// First contact with a wall, box or pillar: (sim time, what).
     pub collision: Option<(f64, String)>,
     pub landed_at: Option<f64>,
+    /// How each goto and yaw step of the mission ended.
+    pub step_ends: Vec<crate::mission::StepEnd>,
     pub armed_ever: bool,
     pub sim_time: f64,
     pub wall_s: f64,
@@ -452,6 +454,16 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
                 rec.events.push((t, format!("{cmd:?}")));
             }
             link_send(&link, &command_msg(&cmd))?;
+        }
+        for e in &mission.step_ends()[rec.step_ends.len()..] {
+            let what = match (e.reached, e.miss_m) {
+                (true, _) => "reached".to_string(),
+                (false, Some(m)) => format!("not reached: {m:.2} m from its end, moving on"),
+                (false, None) => "heading not reached, moving on".to_string(),
+            };
+            rec.events
+                .push((e.at, format!("mission step {} {what}", e.index + 1)));
+            rec.step_ends.push(e.clone());
         }
         if rec.landed_at.is_none()
             && let Some(l) = mission.landed_at()
@@ -910,6 +922,26 @@ impl NavOffer {
             covariance: position_block(&est.pose_covariance),
             quality: est.quality,
             tracking: claims,
+            diag: VoDiag {
+                state: match est.state {
+                    vo::TrackingState::Initializing => "initializing",
+                    vo::TrackingState::Tracking => "tracking",
+                    vo::TrackingState::RotationOnly => "rotation_only",
+                    vo::TrackingState::Lost => "lost",
+                },
+                tracks: est.num_tracks as u32,
+                landmarks: est.num_landmarks as u32,
+                inliers: est.num_inliers as u32,
+                resets: est.reset_counter,
+                keyframe: est.keyframe,
+                scale: match est.scale {
+                    vo::ScaleStatus::Metric {
+                        metres_per_unit,
+                        relative_spread,
+                    } => Some((metres_per_unit, relative_spread)),
+                    vo::ScaleStatus::Unknown => None,
+                },
+            },
         });
         // A VO that cannot see stops claiming a pose; the flight controller's failsafe then
         // takes over, as it would on a real drone.

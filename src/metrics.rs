@@ -28,6 +28,21 @@ pub struct VoSample {
     pub covariance: Matrix3<f64>,
     pub quality: u8,
     pub tracking: bool,
+    /// What the VO said about itself, for `vo.csv`.
+    pub diag: VoDiag,
+}
+
+/// The VO's own account of a frame: its state, what it tracked and the scale it used.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VoDiag {
+    pub state: &'static str,
+    pub tracks: u32,
+    pub landmarks: u32,
+    pub inliers: u32,
+    pub resets: u32,
+    pub keyframe: bool,
+    /// Metres per map unit and its relative 1σ, when the scale is known.
+    pub scale: Option<(f64, f64)>,
 }
 
 /// Hold drift: the true position against the set-point during hold phases.
@@ -222,6 +237,7 @@ mod tests {
             covariance: Matrix3::identity() * 0.01,
             quality: 80,
             tracking: true,
+            diag: VoDiag::default(),
         };
         let liar = VoSample {
             covariance: Matrix3::identity() * 1e-6,
@@ -258,6 +274,7 @@ mod tests {
             covariance: Matrix3::identity(),
             quality: if tracking { 50 } else { 0 },
             tracking,
+            diag: VoDiag::default(),
         };
         let samples: Vec<VoSample> = (0..40)
             .map(|k| {

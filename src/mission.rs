@@ -36,11 +36,30 @@ pub const ARM_AT_S: f64 = 1.5;
 const ARM_RETRY_S: f64 = 1.0;
 /// Set-points are resent at this rate while moving (and once a second while holding).
 const TARGET_PERIOD_S: f64 = 0.1;
-/// A goto ends when the true position is this close to its end.
+/// A goto ends when the true position is this close to its end…
 const ARRIVED_M: f64 = 0.15;
-/// A step whose goal is not reached in this long (beyond its nominal time) moves on anyway;
-/// the metrics then show why.
+/// …or this long after its set-point arrived, wherever the drone truly is: the flight
+/// controller flies to where it believes the point is, and a drifting estimate never takes the
+/// drone within [`ARRIVED_M`] of it. (A script flying a real drone waits a settling time; it
+/// cannot see the truth.) The miss is recorded. Yaw steps likewise.
+const SETTLE_S: f64 = 3.0;
+/// A take-off that does not reach its altitude in this long moves on anyway; the metrics then
+/// show why.
 const STEP_SLACK_S: f64 = 15.0;
+
+/// How a goto or yaw step ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepEnd {
+    /// Index of the step in the mission.
+    pub index: usize,
+    /// Sim time it ended, s.
+    pub at: f64,
+    /// The goal was truly reached (the drone within [`ARRIVED_M`], or the heading within
+    /// 3°), not just waited for.
+    pub reached: bool,
+    /// A goto's true distance from its end when it ended, m.
+    pub miss_m: Option<f64>,
+}
 
 #[derive(Debug, Clone, PartialEq)]
 enum Phase {
@@ -68,6 +87,8 @@ pub struct Mission {
     /// `Some` when the mission waits for the flight controller to report itself armed
     /// before it flies (see [`Mission::wait_for_armed`]).
     gate: Option<ArmGate>,
+    /// How each goto and yaw step so far ended.
+    ends: Vec<StepEnd>,
     /// Mission time = sim time − `offset`: the time the flight controller took to arm beyond
     /// [`ARM_AT_S`], so step times keep their meaning.
     offset: f64,
@@ -90,8 +111,14 @@ impl Mission {
             holding: false,
             landed_at: None,
             gate: None,
+            ends: Vec::new(),
             offset: 0.0,
         }
+    }
+
+    /// How each goto and yaw step flown so far ended.
+    pub fn step_ends(&self) -> &[StepEnd] {
+        &self.ends
     }
 
     /// Arm when the flight controller can, not at a fixed time: from [`ARM_AT_S`] the
@@ -181,6 +208,7 @@ impl Mission {
                 } => {
                     let step = self.steps[index].clone();
                     let elapsed = t - started;
+                    let mut end = None;
                     let finished = match step {
                         MissionStep::Takeoff { altitude, .. } => {
                             (position.z - altitude as f64).abs() < 0.1 || elapsed > STEP_SLACK_S
@@ -199,8 +227,11 @@ impl Mission {
                             } else {
                                 to
                             };
-                            (s >= length && (position - to).norm() < ARRIVED_M)
-                                || elapsed > length / speed as f64 + STEP_SLACK_S
+                            let miss = (position - to).norm();
+                            let reached = s >= length && miss < ARRIVED_M;
+                            let done = reached || elapsed > length / speed as f64 + SETTLE_S;
+                            end = done.then_some((reached, Some(miss)));
+                            done
                         }
                         MissionStep::Yaw {
                             yaw_deg, rate_deg, ..
@@ -209,9 +240,11 @@ impl Mission {
                             let turn = wrap(goal - from_yaw);
                             let swept = (elapsed * (rate_deg as f64).to_radians()).min(turn.abs());
                             self.yaw = wrap(from_yaw + swept * turn.signum());
-                            swept >= turn.abs() && wrap(yaw - goal).abs() < 0.05
-                                || elapsed
-                                    > turn.abs() / (rate_deg as f64).to_radians() + STEP_SLACK_S
+                            let reached = swept >= turn.abs() && wrap(yaw - goal).abs() < 0.05;
+                            let done = reached
+                                || elapsed > turn.abs() / (rate_deg as f64).to_radians() + SETTLE_S;
+                            end = done.then_some((reached, None));
+                            done
                         }
                         MissionStep::Land { .. } => {
                             let down = position.z < 0.05;
@@ -231,6 +264,16 @@ impl Mission {
                     }
                     if !finished {
                         return out;
+                    }
+                    if let Some((reached, miss_m)) = end
+                        && self.ends.last().is_none_or(|e| e.index != index)
+                    {
+                        self.ends.push(StepEnd {
+                            index,
+                            at: t + self.offset,
+                            reached,
+                            miss_m,
+                        });
                     }
                     if index + 1 >= self.steps.len() {
                         self.phase = Phase::Done;
@@ -470,5 +513,57 @@ rate_deg = 90.0
             .collect();
         assert!(yaws.iter().all(|y| *y <= 1e-9), "turns clockwise: {yaws:?}");
         assert!((yaws.last().unwrap() + std::f64::consts::FRAC_PI_2).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_goto_the_drone_never_truly_reaches_moves_on_after_settling_and_records_the_miss() {
+        // The vehicle flies where it believes the set-point is, 0.3 m off in y (a drifted
+        // estimate): the goto ends SETTLE_S after its set-point arrived, marked not reached.
+        let mut m = Mission::new(&steps(
+            r#"
+[[mission]]
+action = "takeoff"
+altitude = 1.0
+[[mission]]
+action = "goto"
+position = [1.0, 0.0, 1.0]
+speed = 1.0
+[[mission]]
+action = "goto"
+position = [1.0, 1.0, 1.0]
+speed = 1.0
+"#,
+        ));
+        let off = Vector3::new(0.0, 0.3, 0.0);
+        let mut pos = Vector3::zeros();
+        let mut second_started = None;
+        let mut t = 0.0;
+        while t < 20.0 {
+            for c in m.update(t, pos, 0.0) {
+                match c {
+                    FcCommand::Takeoff { altitude } => pos.z = altitude as f64,
+                    FcCommand::Target { position, .. } => pos = position + off,
+                    _ => {}
+                }
+            }
+            if second_started.is_none() && m.step_index() == Some(2) {
+                second_started = Some(t);
+            }
+            t += 0.01;
+        }
+        let ends = m.step_ends();
+        assert_eq!(ends.len(), 2, "{ends:?}");
+        let first = &ends[0];
+        assert!(!first.reached);
+        assert!((first.miss_m.unwrap() - 0.3).abs() < 1e-6, "{first:?}");
+        // Armed at ARM_AT_S, the take-off ends at once (the vehicle jumps to altitude), then
+        // 1 s of set-point travel and the settling time; not the 15 s slack a take-off gets.
+        let started = second_started.expect("the second goto started");
+        assert!(
+            (started - (ARM_AT_S + 1.0 + SETTLE_S)).abs() < 0.05,
+            "second goto started at {started} s"
+        );
+        // The vehicle ends 0.3 m beyond the second goto's end, so it too is unreached.
+        assert!(!ends[1].reached);
     }
 }

@@ -1,5 +1,5 @@
 //! A run's outcome: from what the loop recorded, the verdict against the scene's pass criteria
-//! and the files `run` writes — `metrics.json`, `gt.tum`, `vo.tum`, `ekf.tum`, `plot.png`,
+//! and the files `run` writes — `metrics.json`, `gt.tum`, `vo.tum`, `ekf.tum`, `vo.csv`, `plot.png`,
 //! `run.log`. `run` and `suite` share it, so a scene scores the same either way.
 
 use std::path::Path;
@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde_json::json;
 
 use crate::closed_loop::{self, LoopOptions, NavSource, Recording};
-use crate::metrics::{Hold, VoHonesty, fault_responses, mean_p99, rms_error};
+use crate::metrics::{Hold, VoHonesty, VoSample, fault_responses, mean_p99, rms_error};
 use crate::plot;
 use crate::traj::{self, Trajectory};
 
@@ -49,6 +49,48 @@ pub fn fly_and_report(scene: &scenes::Scenario, opts: &LoopOptions, out: &Path) 
     Ok(outcome)
 }
 
+/// Every VO frame, claimed or not: what it said about itself beside its true error, so a
+/// loss or a scale jump can be found by time without a Rerun viewer.
+fn write_vo_csv(samples: &[VoSample], path: &Path) -> Result<()> {
+    use std::fmt::Write;
+    let mut s = String::from(
+        "t_s,state,quality,tracks,landmarks,inliers,resets,keyframe,\
+         metres_per_unit,scale_rel_sigma,x,y,z,true_x,true_y,true_z,error_m,sigma3_m\n",
+    );
+    for v in samples {
+        let d = &v.diag;
+        let (m, rel) = d.scale.map_or((String::new(), String::new()), |(m, r)| {
+            (format!("{m:.6}"), format!("{r:.5}"))
+        });
+        let e = v.position - v.truth;
+        let sigma3 = if v.tracking {
+            format!("{:.4}", 3.0 * v.covariance.trace().max(0.0).sqrt())
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            s,
+            "{:.4},{},{},{},{},{},{},{},{m},{rel},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{sigma3}",
+            v.t,
+            d.state,
+            v.quality,
+            d.tracks,
+            d.landmarks,
+            d.inliers,
+            d.resets,
+            u8::from(d.keyframe),
+            v.position.x,
+            v.position.y,
+            v.position.z,
+            v.truth.x,
+            v.truth.y,
+            v.truth.z,
+            e.norm(),
+        );
+    }
+    std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))
+}
+
 fn trajectory(poses: &[(f64, Isometry3<f64>)]) -> Trajectory {
     let mut t = Trajectory::default();
     for (s, p) in poses {
@@ -82,6 +124,7 @@ fn write_outputs(
     gt.write_tum(&out.join("gt.tum"))?;
     nav.write_tum(&out.join("vo.tum"))?;
     ekf.write_tum(&out.join("ekf.tum"))?;
+    write_vo_csv(&rec.vo_samples, &out.join("vo.csv"))?;
 
     // Hold drift is what the drone did while holding: not before it armed, and not after a
     // failsafe took over (it is landing then, on purpose).
@@ -205,6 +248,46 @@ fn write_outputs(
     if p.must_land && rec.landed_at.is_none() && rec.armed_ever {
         failures.push("the drone did not land".into());
     }
+    if let Some(f) = rec.failsafe_at
+        && !p.allow_failsafe
+        && rec.armed_ever
+    {
+        let why = rec
+            .events
+            .iter()
+            .find(|(_, e)| e.starts_with("FC: ") && e.to_lowercase().contains("failsafe"))
+            .map(|(_, e)| format!(" ({})", e.trim_start_matches("FC: ")))
+            .unwrap_or_default();
+        failures.push(format!(
+            "the flight controller failed safe at t = {f:.2} s{why}; the mission was not flown"
+        ));
+    }
+    // Moves the mission went on with after a failsafe took over are not the drone's: it was
+    // landing, or down.
+    let flown: Vec<_> = rec
+        .step_ends
+        .iter()
+        .filter(|e| rec.failsafe_at.is_none_or(|f| e.at < f))
+        .collect();
+    let misses: Vec<(usize, f64)> = flown
+        .iter()
+        .filter_map(|e| e.miss_m.map(|m| (e.index, m)))
+        .collect();
+    let worst_miss = misses
+        .iter()
+        .copied()
+        .fold(None, |w: Option<(usize, f64)>, m| match w {
+            Some(w) if w.1 >= m.1 => Some(w),
+            _ => Some(m),
+        });
+    if let (Some(limit), Some((i, m))) = (p.max_waypoint_miss, worst_miss)
+        && m > limit
+    {
+        failures.push(format!(
+            "mission step {} ended {m:.3} m from its waypoint (limit {limit} m)",
+            i + 1
+        ));
+    }
     if hold.duration_s == 0.0 && (p.hold_drift_rms.is_some() || p.hold_drift_max.is_some()) {
         failures.push("no hold phase was flown, so hold drift could not be measured".into());
     }
@@ -221,6 +304,13 @@ fn write_outputs(
         "failures": failures,
         "sim_duration_s": rec.sim_time,
         "hold": hold,
+        "mission": {
+            "steps": scene.mission.len(),
+            "moves_flown": flown.len(),
+            "moves_not_reached": flown.iter().filter(|e| !e.reached).count(),
+            "waypoint_miss_max_m": worst_miss.map(|(_, m)| m),
+            "waypoint_miss_m": misses.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
+        },
         "vo": {
             "ate_rmse_m": ate,
             "drift_pct": drift_pct,
@@ -362,4 +452,87 @@ fn write_outputs(
         summary,
         interrupted: rec.interrupted,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mission::StepEnd;
+
+    fn scene() -> scenes::Scenario {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml");
+        scenes::load_file(&path).unwrap()
+    }
+
+    /// A flight that armed, failed safe at 12 s and missed its one waypoint by 0.4 m.
+    fn failed_safe() -> Recording {
+        Recording {
+            armed_ever: true,
+            failsafe_at: Some(12.0),
+            failsafes: 1,
+            events: vec![(
+                12.0,
+                "FC: EKF Failsafe: external nav lost: LAND, level".to_string(),
+            )],
+            step_ends: vec![
+                StepEnd {
+                    index: 1,
+                    at: 8.0,
+                    reached: false,
+                    miss_m: Some(0.4),
+                },
+                // After the failsafe: the drone was landing, not flying the mission.
+                StepEnd {
+                    index: 2,
+                    at: 15.0,
+                    reached: false,
+                    miss_m: Some(2.0),
+                },
+            ],
+            sim_time: 20.0,
+            ..Recording::default()
+        }
+    }
+
+    fn verdict(scene: &scenes::Scenario, rec: &Recording) -> Outcome {
+        let dir = tempfile::tempdir().unwrap();
+        let opts = LoopOptions::new(NavSource::Vo, 1, 20.0);
+        write_outputs(scene, "standin", &opts, rec, None, dir.path()).unwrap()
+    }
+
+    #[test]
+    fn a_failsafe_fails_the_scene_unless_it_is_the_right_outcome() {
+        let mut s = scene();
+        s.pass = scenes::PassCriteria::default();
+        let o = verdict(&s, &failed_safe());
+        assert!(!o.passed);
+        assert!(
+            o.failures
+                .iter()
+                .any(|f| f.contains("failed safe at t = 12.00 s") && f.contains("nav lost")),
+            "{:?}",
+            o.failures
+        );
+        s.pass.allow_failsafe = true;
+        assert!(verdict(&s, &failed_safe()).passed);
+    }
+
+    #[test]
+    fn a_missed_waypoint_beyond_the_limit_fails_and_is_reported() {
+        let mut s = scene();
+        s.pass = scenes::PassCriteria {
+            allow_failsafe: true,
+            max_waypoint_miss: Some(0.3),
+            ..scenes::PassCriteria::default()
+        };
+        let o = verdict(&s, &failed_safe());
+        assert_eq!(
+            o.failures,
+            vec!["mission step 2 ended 0.400 m from its waypoint (limit 0.3 m)".to_string()]
+        );
+        assert_eq!(o.metrics["mission"]["waypoint_miss_max_m"], 0.4);
+        assert_eq!(o.metrics["mission"]["moves_flown"], 1);
+        s.pass.max_waypoint_miss = Some(0.5);
+        assert!(verdict(&s, &failed_safe()).passed);
+    }
 }

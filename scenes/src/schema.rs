@@ -901,6 +901,15 @@ pub struct PassCriteria {
     /// The drone must never touch a wall, box or pillar.
     #[serde(default = "yes")]
     pub no_collision: bool,
+    /// The flight controller may fail safe (land on losing its navigation). False by default:
+    /// a flight whose nav failed part-way did not fly its mission, whatever its other figures.
+    /// True where failing safe is the right outcome (a camera that dies, the lights going out).
+    #[serde(default)]
+    pub allow_failsafe: bool,
+    /// Farthest the drone may truly be from a goto's end when the mission moves on (it moves
+    /// on when the drone is there, or a few seconds after the set-point arrived), m.
+    #[serde(default)]
+    pub max_waypoint_miss: Option<f64>,
 }
 
 /// A scene without `[pass]` has the defaults of an empty one: no collision, and it must fly.
@@ -917,6 +926,8 @@ impl Default for PassCriteria {
             must_land: false,
             must_fly: true,
             no_collision: true,
+            allow_failsafe: false,
+            max_waypoint_miss: None,
         }
     }
 }

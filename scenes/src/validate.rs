@@ -660,6 +660,7 @@ fn pass(c: &mut Checker) {
         ("vertical_rms", pc.vertical_rms),
         ("vo_ate_rmse", pc.vo_ate_rmse),
         ("max_loss_detect_time", pc.max_loss_detect_time),
+        ("max_waypoint_miss", pc.max_waypoint_miss),
     ] {
         if let Some(v) = v {
             c.positive(p().key(k), v);

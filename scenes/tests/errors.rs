@@ -178,6 +178,16 @@ fn triangulation_parallax_out_of_range() {
 }
 
 #[test]
+fn negative_waypoint_miss() {
+    expect(
+        "duration = 20.0\n",
+        "duration = 20.0\n[pass]\nmax_waypoint_miss = -0.3\n",
+        "pass.max_waypoint_miss",
+        "positive",
+    );
+}
+
+#[test]
 fn zero_camera_rate() {
     expect("rate = 30.0", "rate = 0.0", "camera.rate", "positive");
 }

@@ -113,7 +113,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         println!("  failed: {f}");
     }
     println!(
-        "outputs in {}/ (metrics.json, gt.tum, vo.tum, ekf.tum, plot.png, run.log)",
+        "outputs in {}/ (metrics.json, gt.tum, vo.tum, ekf.tum, vo.csv, plot.png, run.log)",
         out.display()
     );
     Ok(if outcome.passed {

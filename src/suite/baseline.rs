@@ -80,6 +80,7 @@ pub fn default_tolerances() -> BTreeMap<String, Tolerance> {
         ("vo.within_3sigma_fraction", t(Higher, 0.05, 0.0)),
         ("vo.resets", t(Lower, 1.0, 0.0)),
         ("ekf.error_rms_m", t(Lower, 0.01, 0.25)),
+        ("mission.waypoint_miss_max_m", t(Lower, 0.02, 0.25)),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
