@@ -262,12 +262,12 @@ fn write_outputs(
             "the flight controller failed safe at t = {f:.2} s{why}; the mission was not flown"
         ));
     }
-    // Moves the mission went on with after a failsafe took over are not the drone's: it was
-    // landing, or down.
+    // Moves the mission went on with while the drone never armed, or after a failsafe took
+    // over, are not the drone's: it was on the ground, or landing.
     let flown: Vec<_> = rec
         .step_ends
         .iter()
-        .filter(|e| rec.failsafe_at.is_none_or(|f| e.at < f))
+        .filter(|e| rec.armed_ever && rec.failsafe_at.is_none_or(|f| e.at < f))
         .collect();
     let misses: Vec<(usize, f64)> = flown
         .iter()
@@ -534,5 +534,15 @@ mod tests {
         assert_eq!(o.metrics["mission"]["moves_flown"], 1);
         s.pass.max_waypoint_miss = Some(0.5);
         assert!(verdict(&s, &failed_safe()).passed);
+        // A drone that never armed flew no move: its mission's misses are not counted.
+        let grounded = Recording {
+            armed_ever: false,
+            ..failed_safe()
+        };
+        s.pass.max_waypoint_miss = Some(0.3);
+        s.pass.must_fly = false;
+        let o = verdict(&s, &grounded);
+        assert!(o.passed, "{:?}", o.failures);
+        assert!(o.metrics["mission"]["waypoint_miss_max_m"].is_null());
     }
 }

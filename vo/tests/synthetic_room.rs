@@ -199,6 +199,15 @@ fn rangefinder_gives_metric_scale() {
     );
 }
 
+/// A VO whose camera sits at `mount` on the body, with the rangefinder along the body's "down"
+/// (the camera's +y here) for a metric scale.
+fn mounted_vo(mount: Isometry3<f64>) -> Vo {
+    let mut cfg = VoConfig::new(camera());
+    cfg.rangefinder_dir_body = Vector3::new(0.0, 1.0, 0.0);
+    cfg.body_from_camera = mount;
+    Vo::new(cfg).unwrap()
+}
+
 #[test]
 fn a_camera_mounted_off_the_body_centre_turns_the_body_on_the_spot() {
     // The camera sits 0.3 m right of the body's centre; the scale comes from the rangefinder
@@ -206,10 +215,7 @@ fn a_camera_mounted_off_the_body_centre_turns_the_body_on_the_spot() {
     // the camera swings 9 cm on its mount, the body does not move. The mount's offset is in
     // metres; applied in map units it would move the claimed body by (scale − 1) × that swing.
     let mount = Isometry3::translation(0.3, 0.0, 0.0);
-    let mut cfg = VoConfig::new(camera());
-    cfg.rangefinder_dir_body = Vector3::new(0.0, 1.0, 0.0);
-    cfg.body_from_camera = mount;
-    let mut vo = Vo::new(cfg).unwrap();
+    let mut vo = mounted_vo(mount);
     let body_at = |i: usize| pose_at(i);
     let mut before = None;
     for i in 0..70 {
@@ -399,10 +405,7 @@ fn a_creeping_camera_is_not_claimed_still_after_its_features_are_reborn() {
 #[test]
 fn a_long_turn_on_the_spot_holds_the_map_and_keeps_claiming() {
     let mount = Isometry3::translation(0.05, 0.0, 0.0);
-    let mut cfg = VoConfig::new(camera());
-    cfg.rangefinder_dir_body = Vector3::new(0.0, 1.0, 0.0);
-    cfg.body_from_camera = mount;
-    let mut vo = Vo::new(cfg).unwrap();
+    let mut vo = mounted_vo(mount);
     let frame = |vo: &mut Vo, i: usize, body: &Isometry3<f64>, omega: Vector3<f64>| {
         vo.process(&FrameInput {
             t_us: i as u64 * 33_333,
