@@ -429,14 +429,26 @@ fn write_outputs(
         ],
         &spans,
     )?;
-    let summary = format!(
-        "{}: {} — hold drift {:.3} m RMS ({:.3} max, {:.3} vertical RMS) over {:.0} s; nav error {:.3} m RMS; FC error {:.3} m RMS; {:.1}× real time",
-        scene.name,
-        if passed { "PASS" } else { "FAIL" },
-        hold.drift_rms_m,
-        hold.drift_max_m,
-        hold.vertical_rms_m,
-        hold.duration_s,
+    // One line: hold figures where there was a hold, the moves' worst true miss where the
+    // mission flew any, then the nav errors and speed.
+    let mut summary = format!("{}: {}", scene.name, if passed { "PASS" } else { "FAIL" });
+    let mut parts = Vec::new();
+    if hold.duration_s > 0.0 {
+        parts.push(format!(
+            "hold drift {:.3} m RMS ({:.3} max, {:.3} vertical RMS) over {:.0} s",
+            hold.drift_rms_m, hold.drift_max_m, hold.vertical_rms_m, hold.duration_s
+        ));
+    }
+    if let Some((_, m)) = worst_miss {
+        let missed = flown.iter().filter(|e| !e.reached).count();
+        parts.push(format!(
+            "{} of {} moves reached, worst waypoint miss {m:.2} m",
+            flown.len() - missed,
+            flown.len()
+        ));
+    }
+    parts.push(format!(
+        "nav error {:.3} m RMS; FC error {:.3} m RMS; {:.1}× real time",
         honesty.error_rms_m.max(ate.unwrap_or(0.0)),
         ekf_rms,
         if rec.wall_s > 0.0 {
@@ -444,7 +456,9 @@ fn write_outputs(
         } else {
             0.0
         }
-    );
+    ));
+    summary.push_str(" — ");
+    summary.push_str(&parts.join("; "));
     Ok(Outcome {
         metrics,
         passed,
@@ -532,6 +546,17 @@ mod tests {
         );
         assert_eq!(o.metrics["mission"]["waypoint_miss_max_m"], 0.4);
         assert_eq!(o.metrics["mission"]["moves_flown"], 1);
+        assert!(
+            o.summary
+                .contains("0 of 1 moves reached, worst waypoint miss 0.40 m"),
+            "{}",
+            o.summary
+        );
+        assert!(
+            !o.summary.contains("hold drift"),
+            "no hold was flown: {}",
+            o.summary
+        );
         s.pass.max_waypoint_miss = Some(0.5);
         assert!(verdict(&s, &failed_safe()).passed);
         // A drone that never armed flew no move: its mission's misses are not counted.
