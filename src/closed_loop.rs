@@ -717,6 +717,9 @@ impl CameraInLoop {
         if let Some(p) = scene.vo.triangulation_parallax {
             cfg.triangulation_parallax_deg = p as f64;
         }
+        if let Some(k) = scene.vo.local_ba_keyframes {
+            cfg.local_ba_keyframes = k as usize;
+        }
         // With a rangefinder, claim only metric positions (the flight controller flies on them).
         cfg.require_metric_scale = scene.rangefinder.is_some() && scene.vo.use_rangefinder;
         cfg.seed = seed;

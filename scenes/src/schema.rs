@@ -559,6 +559,10 @@ pub struct VoSettings {
     /// low gate keeps are biased near, and a young map's scale then moves.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub triangulation_parallax: Option<f32>,
+    /// Keyframes in the local bundle adjustment's window (left out: the VO's default, 5; 0
+    /// turns it off). More hold a map's scale longer at more cost per keyframe.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub local_ba_keyframes: Option<u32>,
 }
 
 impl Default for VoSettings {

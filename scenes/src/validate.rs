@@ -438,6 +438,16 @@ fn sensors(c: &mut Checker) {
             10.0,
         );
     }
+    if let Some(k) = vo.local_ba_keyframes
+        && k != 0
+    {
+        c.in_range(
+            root().key("vo").key("local_ba_keyframes"),
+            k as f64,
+            3.0,
+            20.0,
+        );
+    }
     let link = &c.s.link;
     c.in_range(root().key("link").key("rate"), link.rate as f64, 0.1, 50.0);
     c.in_range(

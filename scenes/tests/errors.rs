@@ -188,6 +188,16 @@ fn negative_waypoint_miss() {
 }
 
 #[test]
+fn bundle_window_too_small() {
+    expect(
+        "rate = 30.0\n[[mission]]",
+        "rate = 30.0\n[vo]\nlocal_ba_keyframes = 2\n[[mission]]",
+        "vo.local_ba_keyframes",
+        "3..=20",
+    );
+}
+
+#[test]
 fn zero_camera_rate() {
     expect("rate = 30.0", "rate = 0.0", "camera.rate", "positive");
 }

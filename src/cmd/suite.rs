@@ -192,6 +192,7 @@ fn fly(args: &SuiteArgs, seeds: usize) -> Result<SuiteResults> {
     let b1 = Arc::clone(&bars);
     let b2 = Arc::clone(&bars);
     let opts = SuiteOptions {
+        run_seeds: None,
         nav,
         jobs,
         seeds,

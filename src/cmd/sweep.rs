@@ -80,6 +80,7 @@ pub fn run(args: &SweepArgs) -> Result<ExitCode> {
         nav,
         jobs,
         seeds: 1, // the grid's runs carry their own seeds
+        run_seeds: Some(runs.iter().map(|r| r.seed).collect()),
         out: out.clone(),
         cancel: Some(Arc::clone(&cancel)),
         progress: Some(Box::new(move |name, duration| {

@@ -209,6 +209,10 @@ pub struct SuiteOptions {
     /// Seeds per scene: its own, then the next ones (≥ 1). With more than one, each seed
     /// writes into `out/<scene name>/seed-<seed>/`.
     pub seeds: usize,
+    /// The run seed of each scene, by position, in place of the scene's own (a sweep's grid:
+    /// each run flies the one world the scene's `seed` makes, at its own run seed, as `run
+    /// --seed` does). With it, `seeds` is 1.
+    pub run_seeds: Option<Vec<u64>>,
 }
 
 /// Fly `files` with up to `jobs` at once. Results come in the order of `files`. A scene that
@@ -250,7 +254,12 @@ pub fn fly_loaded(
         .iter()
         .enumerate()
         .flat_map(|(k, (_, s))| {
-            let first = s.as_ref().map_or(0, |s| s.seed);
+            let own = s.as_ref().map_or(0, |s| s.seed);
+            let first = opts
+                .run_seeds
+                .as_ref()
+                .and_then(|v| v.get(k).copied())
+                .unwrap_or(own);
             // A scene that did not load is reported once, whatever the seeds.
             let n = if s.is_ok() { seeds } else { 1 };
             (0..n as u64).map(move |i| (k, first.wrapping_add(i)))

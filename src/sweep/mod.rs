@@ -192,11 +192,12 @@ pub fn plan(
             let dir = out.join(&name);
             std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
             let file = dir.join("scene.toml");
-            let mut d = d.clone();
-            let seed_value = i64::try_from(seed).context("the seed does not fit a TOML integer")?;
-            d.insert("seed".into(), toml::Value::Integer(seed_value));
+            // The scene keeps its own `seed` (its world: materials, textures); the run seed is
+            // the run's, as with `run --seed` and `suite --seeds`, so a cell's seed-23 run is
+            // the suite's seed-23 flight with the swept value changed.
             let text = format!(
-                "# {} with {}, seed {seed} (written by vobench sweep)\n{}",
+                "# {} with {}, flown at seed {seed} (written by vobench sweep; to fly it again: \
+                 vobench run scene.toml --seed {seed})\n{}",
                 base.name,
                 what.join(", "),
                 toml::to_string(&d).context("writing the swept scene")?
@@ -493,10 +494,14 @@ mod tests {
         assert_eq!(r.scene.camera.noise.read, 4.0);
         let halved = base.world.ambient.intensity * 0.5;
         assert!((r.scene.world.ambient.intensity - halved).abs() < 1e-6);
-        // The file written is the scene flown, seed included.
+        // The file written is the scene flown; it keeps the scene's own seed (its world), and
+        // says the run seed to fly it at, as `run --seed` and `suite --seeds` fly seeds.
         let again = scenes::load_file(&r.file).unwrap();
-        assert_eq!(again.seed, r.seed);
+        assert_eq!(again.seed, base.seed);
+        assert_eq!(r.scene.seed, base.seed);
         assert_eq!(again.camera.noise.read, 4.0);
+        let text = std::fs::read_to_string(&r.file).unwrap();
+        assert!(text.contains(&format!("--seed {}", r.seed)), "{text}");
 
         let twice = [params[0].clone(), params[0].clone()];
         assert!(plan(&scene, &base, &twice, 1, dir.path()).is_err());
