@@ -98,6 +98,8 @@ pub struct VoHonesty {
     pub nees_mean: f64,
     /// Fraction of frames with quality > 0 whose error lies inside the reported 3σ bound.
     pub within_3sigma_fraction: f64,
+    /// Frames that claimed a pose: with none, the figures above describe nothing.
+    pub claimed: usize,
 }
 
 impl VoHonesty {
@@ -118,6 +120,7 @@ impl VoHonesty {
             nees_mean: nees.iter().sum::<f64>() / n,
             within_3sigma_fraction: nees.iter().filter(|v| **v <= CHI2_3DOF_3SIGMA).count() as f64
                 / n,
+            claimed: claimed.len(),
         }
     }
 }

@@ -136,6 +136,7 @@ fn write_outputs(
         .collect();
     let hold = Hold::from_samples(&held).unwrap_or_default();
     let honesty = VoHonesty::from_samples(&rec.vo_samples);
+    let claimed = honesty.claimed > 0;
     // The delivered estimate against the truth at its own capture time (recorded in pairs,
     // so no association by time stamp), raw and SE(3)-aligned.
     let gp = &rec.nav_truth;
@@ -314,12 +315,13 @@ fn write_outputs(
         "vo": {
             "ate_rmse_m": ate,
             "drift_pct": drift_pct,
-            "error_rms_m": honesty.error_rms_m,
+            // A VO that never claimed a pose has no error and no honesty to score: null, not 0.
+            "error_rms_m": claimed.then_some(honesty.error_rms_m),
             "frames": rec.vo_frames,
             "tracked_fraction": tracked_fraction,
             "resets": rec.vo_resets,
-            "nees_mean": honesty.nees_mean,
-            "within_3sigma_fraction": honesty.within_3sigma_fraction,
+            "nees_mean": claimed.then_some(honesty.nees_mean),
+            "within_3sigma_fraction": claimed.then_some(honesty.within_3sigma_fraction),
             "estimates_delivered": nav.len(),
             "loss_detect_max_s": loss_detect_max,
         },
@@ -447,9 +449,16 @@ fn write_outputs(
             flown.len()
         ));
     }
+    let nav = if claimed || ate.is_some() {
+        format!(
+            "nav error {:.3} m RMS",
+            honesty.error_rms_m.max(ate.unwrap_or(0.0))
+        )
+    } else {
+        "no nav estimate claimed".to_string()
+    };
     parts.push(format!(
-        "nav error {:.3} m RMS; FC error {:.3} m RMS; {:.1}× real time",
-        honesty.error_rms_m.max(ate.unwrap_or(0.0)),
+        "{nav}; FC error {:.3} m RMS; {:.1}× real time",
         ekf_rms,
         if rec.wall_s > 0.0 {
             rec.sim_time / rec.wall_s
@@ -526,6 +535,14 @@ mod tests {
                 .any(|f| f.contains("failed safe at t = 12.00 s") && f.contains("nav lost")),
             "{:?}",
             o.failures
+        );
+        // Its VO never claimed a pose: no error and no honesty to score, null rather than 0.
+        assert!(o.metrics["vo"]["within_3sigma_fraction"].is_null());
+        assert!(o.metrics["vo"]["error_rms_m"].is_null());
+        assert!(
+            o.summary.contains("no nav estimate claimed"),
+            "{}",
+            o.summary
         );
         s.pass.allow_failsafe = true;
         assert!(verdict(&s, &failed_safe()).passed);
