@@ -34,6 +34,8 @@ fn new_writes_a_scene_that_checks_and_flies() {
     let written = std::fs::read_to_string(&file).unwrap();
     assert!(written.starts_with("# lights_out"), "{written}");
     assert!(written.contains("kind = \"lights_off\""), "{written}");
+    // Its right outcome is the failsafe landing, which a scene must allow.
+    assert!(written.contains("allow_failsafe = true"), "{written}");
 
     let o = vobench(&["check", "cases/lights_out.toml"], d);
     assert!(o.status.success(), "{}", text(&o));
