@@ -134,6 +134,18 @@ pub struct Recording {
     pub adapter: Option<String>,
 }
 
+impl Recording {
+    /// The flight controller's failsafe messages (its STATUSTEXT, without the `FC: ` mark),
+    /// with the sim time each arrived.
+    pub fn failsafe_messages(&self) -> impl Iterator<Item = (f64, &str)> {
+        self.events.iter().filter_map(|(t, e)| {
+            e.strip_prefix("FC: ")
+                .filter(|m| m.to_lowercase().contains("failsafe"))
+                .map(|m| (*t, m))
+        })
+    }
+}
+
 /// The stand-in steps at ArduCopter's main-loop rate (SCHED_LOOP_RATE = 400 Hz) rather than
 /// SITL's 1200 Hz physics rate: a third of the lockstep round trips, each integrated in 1200 Hz
 /// MuJoCo sub-steps (`sim::physics::MAX_MUJOCO_STEP_S`), so the air and the airframe are
@@ -569,12 +581,7 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             {
                 rec.flight_controller = format!("ArduPilot SITL: {v}");
             }
-            let failsafes: Vec<f64> = rec
-                .events
-                .iter()
-                .filter(|(_, e)| e.starts_with("FC: ") && e.to_lowercase().contains("failsafe"))
-                .map(|(t, _)| *t)
-                .collect();
+            let failsafes: Vec<f64> = rec.failsafe_messages().map(|(t, _)| t).collect();
             rec.failsafes = failsafes.len() as u32;
             rec.failsafe_at = failsafes.first().copied();
             rec.events.push((

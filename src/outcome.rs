@@ -254,10 +254,9 @@ fn write_outputs(
         && rec.armed_ever
     {
         let why = rec
-            .events
-            .iter()
-            .find(|(_, e)| e.starts_with("FC: ") && e.to_lowercase().contains("failsafe"))
-            .map(|(_, e)| format!(" ({})", e.trim_start_matches("FC: ")))
+            .failsafe_messages()
+            .next()
+            .map(|(_, m)| format!(" ({m})"))
             .unwrap_or_default();
         failures.push(format!(
             "the flight controller failed safe at t = {f:.2} s{why}; the mission was not flown"
@@ -274,13 +273,12 @@ fn write_outputs(
         .iter()
         .filter_map(|e| e.miss_m.map(|m| (e.index, m)))
         .collect();
+    // The first of the worst, on a tie.
     let worst_miss = misses
         .iter()
         .copied()
-        .fold(None, |w: Option<(usize, f64)>, m| match w {
-            Some(w) if w.1 >= m.1 => Some(w),
-            _ => Some(m),
-        });
+        .reduce(|w, m| if m.1 > w.1 { m } else { w });
+    let not_reached = flown.iter().filter(|e| !e.reached).count();
     if let (Some(limit), Some((i, m))) = (p.max_waypoint_miss, worst_miss)
         && m > limit
     {
@@ -308,7 +306,7 @@ fn write_outputs(
         "mission": {
             "steps": scene.mission.len(),
             "moves_flown": flown.len(),
-            "moves_not_reached": flown.iter().filter(|e| !e.reached).count(),
+            "moves_not_reached": not_reached,
             "waypoint_miss_max_m": worst_miss.map(|(_, m)| m),
             "waypoint_miss_m": misses.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
         },
@@ -442,10 +440,9 @@ fn write_outputs(
         ));
     }
     if let Some((_, m)) = worst_miss {
-        let missed = flown.iter().filter(|e| !e.reached).count();
         parts.push(format!(
             "{} of {} moves reached, worst waypoint miss {m:.2} m",
-            flown.len() - missed,
+            flown.len() - not_reached,
             flown.len()
         ));
     }

@@ -35,6 +35,15 @@ fn step(vo: &mut Vo, i: usize, img: &[u8], range: Option<f32>) -> VoEstimate {
     .unwrap()
 }
 
+/// `start` turned by `angle` (rad) about the camera's vertical (y) axis, where it stands.
+fn yawed_on_the_spot(start: &Isometry3<f64>, angle: f64) -> Isometry3<f64> {
+    let yaw = Rotation3::from_euler_angles(0.0, angle, 0.0);
+    Isometry3::from_parts(
+        start.translation,
+        UnitQuaternion::from_rotation_matrix(&yaw) * start.rotation,
+    )
+}
+
 fn pose_at(i: usize) -> Isometry3<f64> {
     // Sideways and slightly forward, 2 cm per frame, with a gentle yaw.
     let t = i as f64;
@@ -104,11 +113,7 @@ fn turning_on_the_spot_grows_the_claimed_position_doubt() {
     let start = pose_at(39);
     let mut after = None;
     for k in 1..=30 {
-        let yaw = Rotation3::from_euler_angles(0.0, 0.01 * k as f64, 0.0);
-        let p = Isometry3::from_parts(
-            start.translation,
-            UnitQuaternion::from_rotation_matrix(&yaw) * start.rotation,
-        );
+        let p = yawed_on_the_spot(&start, 0.01 * k as f64);
         after = Some(step(&mut vo, 39 + k, &render(&p, false), None));
     }
     let after = after.unwrap();
@@ -236,11 +241,7 @@ fn a_camera_mounted_off_the_body_centre_turns_the_body_on_the_spot() {
     let start = body_at(69);
     let mut after = None;
     for k in 1..=30 {
-        let yaw = Rotation3::from_euler_angles(0.0, 0.01 * k as f64, 0.0);
-        let body = Isometry3::from_parts(
-            start.translation,
-            UnitQuaternion::from_rotation_matrix(&yaw) * start.rotation,
-        );
+        let body = yawed_on_the_spot(&start, 0.01 * k as f64);
         after = Some(step(
             &mut vo,
             69 + k,
@@ -427,11 +428,7 @@ fn a_long_turn_on_the_spot_holds_the_map_and_keeps_claiming() {
     let (mut held, mut worst) = (0, 0.0f64);
     let mut last = None;
     for k in 1..=50 {
-        let yaw = Rotation3::from_euler_angles(0.0, turn * k as f64, 0.0);
-        let body = Isometry3::from_parts(
-            start.translation,
-            UnitQuaternion::from_rotation_matrix(&yaw) * start.rotation,
-        );
+        let body = yawed_on_the_spot(&start, turn * k as f64);
         let e = frame(
             &mut vo,
             69 + k,
