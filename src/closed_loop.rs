@@ -115,6 +115,11 @@ pub struct Recording {
     pub armed_ever: bool,
     pub sim_time: f64,
     pub wall_s: f64,
+    /// Wall time before the first step: the renderer, materials, physics and flight
+    /// controller starting.
+    pub setup_s: f64,
+    /// CPU time from the first step to the last, by who spent it (Linux only).
+    pub cpu: Option<crate::cpu::Split>,
     /// The run was stopped from outside (Ctrl-C) before its end.
     pub interrupted: bool,
     /// Failsafes the flight controller entered (its own count, when it reports one).
@@ -194,7 +199,7 @@ pub fn fly(
         ..Default::default()
     };
     let started = Instant::now();
-    let result = fly_inner(scene, opts, &mut rec);
+    let result = fly_inner(scene, opts, &mut rec, started);
     rec.wall_s = started.elapsed().as_secs_f64();
     match result {
         Ok(()) => Ok(rec),
@@ -265,7 +270,12 @@ fn ardupilot_vehicle_params(scene: &Scenario) -> Vec<(String, f32)> {
     p
 }
 
-fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Result<()> {
+fn fly_inner(
+    scene: &Scenario,
+    opts: &LoopOptions,
+    rec: &mut Recording,
+    started: Instant,
+) -> Result<()> {
     // Physics: the drone rests on the floor at the origin, nose east (the scene convention).
     let air = sim::physics::Airframe::new(
         scene
@@ -338,6 +348,9 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
     let mut fault_events: VecDeque<(f64, String)> =
         crate::faults::events(scene, opts.duration).into();
 
+    rec.setup_s = started.elapsed().as_secs_f64();
+    let physics_pid = backend.quad().child_pid();
+    let cpu_at_start = crate::cpu::Sample::now(Some(physics_pid));
     loop {
         let step = backend
             .step_deferred(FC_TIMEOUT)
@@ -515,6 +528,12 @@ fn fly_inner(scene: &Scenario, opts: &LoopOptions, rec: &mut Recording) -> Resul
             || t_us >= duration_us + (mission.clock_offset() * 1e6) as u64
             || (mission.is_done() && mission.landed_at().is_some_and(|l| t > l + 1.0))
             || rec.collision.as_ref().is_some_and(|(c, _)| t > c + 1.0);
+        // CPU is read while the stand-in and the physics child still wait on this step.
+        if last
+            && let (Some(a), Some(b)) = (&cpu_at_start, crate::cpu::Sample::now(Some(physics_pid)))
+        {
+            rec.cpu = Some(b.since(a));
+        }
         // Everything for this step is written; the stand-in reads it all before stepping.
         match fc.as_ref() {
             Some(Fc::Standin(h)) => {

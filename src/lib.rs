@@ -4,6 +4,7 @@
 
 pub mod closed_loop;
 pub mod cmd;
+pub mod cpu;
 pub mod dataset;
 pub mod faults;
 pub mod metrics;

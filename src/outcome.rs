@@ -331,10 +331,19 @@ fn write_outputs(
         "interrupted": rec.interrupted,
         "timing": {
             "wall_s": rec.wall_s,
+            "sim_s": rec.sim_time,
             "realtime_factor": if rec.wall_s > 0.0 { rec.sim_time / rec.wall_s } else { 0.0 },
             "vo_ms_per_frame_mean": vo_mean,
             "vo_ms_per_frame_p99": vo_p99,
             "render_ms_per_frame_mean": render_mean,
+            "setup_s": rec.setup_s,
+            "loop_realtime_factor": loop_realtime_factor(rec),
+            "cpu_ms_per_sim_s": rec.cpu.as_ref().filter(|_| rec.sim_time > 0.0).map(|c| {
+                c.by_role
+                    .iter()
+                    .map(|(role, s)| (role.to_string(), json!(s * 1e3 / rec.sim_time)))
+                    .collect::<serde_json::Map<_, _>>()
+            }),
             "adapter": rec.adapter,
         },
     });
@@ -457,11 +466,7 @@ fn write_outputs(
     parts.push(format!(
         "{nav}; FC error {:.3} m RMS; {:.1}× real time",
         ekf_rms,
-        if rec.wall_s > 0.0 {
-            rec.sim_time / rec.wall_s
-        } else {
-            0.0
-        }
+        loop_realtime_factor(rec)
     ));
     summary.push_str(" — ");
     summary.push_str(&parts.join("; "));
@@ -472,6 +477,17 @@ fn write_outputs(
         summary,
         interrupted: rec.interrupted,
     })
+}
+
+/// Sim seconds per wall second of the loop itself, set-up (renderer, materials, child
+/// processes) left out: what a longer flight of the same scene runs at.
+pub fn loop_realtime_factor(rec: &Recording) -> f64 {
+    let loop_s = rec.wall_s - rec.setup_s;
+    if loop_s > 0.0 {
+        rec.sim_time / loop_s
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]

@@ -42,6 +42,17 @@ fn a_vo_run_repeats_byte_for_byte() {
         v.as_object_mut().unwrap().remove("timing");
         v
     };
+    // Where the loop's CPU went: the renderer's threads and the MuJoCo child are counted, not
+    // hidden as "the rest" (on Linux, where /proc says).
+    let full: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(outs[0].join("metrics.json")).unwrap())
+            .unwrap();
+    let cpu = &full["timing"]["cpu_ms_per_sim_s"];
+    if cfg!(target_os = "linux") {
+        for role in ["loop", "render", "physics", "flight_controller"] {
+            assert!(cpu[role].as_f64().unwrap() > 0.0, "{role}: {cpu:#}");
+        }
+    }
     let m = metrics(&outs[0]);
     assert!(m["vo"]["frames"].as_u64().unwrap() > 60, "{m:#}");
     assert_eq!(m["vo_frontend"], "klt", "the default frontend");

@@ -193,29 +193,50 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let opts = LoopOptions::new(NavSource::Vo, hover.seed, args.loop_seconds);
     let o = outcome::fly_and_report(&hover, &opts, &work.path().join("loop"))?;
     let t = &o.metrics["timing"];
-    let rtf = t["realtime_factor"].as_f64().unwrap_or(0.0);
-    let wall = t["wall_s"].as_f64().unwrap_or(0.0);
+    let rtf = t["loop_realtime_factor"].as_f64().unwrap_or(0.0);
+    let sim_time = t["sim_s"].as_f64().unwrap_or(0.0);
     let frames = o.metrics["vo"]["frames"].as_f64().unwrap_or(0.0);
-    let render = t["render_ms_per_frame_mean"].as_f64().unwrap_or(0.0);
     let vo = t["vo_ms_per_frame_mean"].as_f64().unwrap_or(0.0);
-    // Where a loop second goes: rendering and VO are timed per frame; the rest is physics,
-    // the stand-in and MAVLink.
-    let split = |ms: f64| {
-        if wall > 0.0 {
-            ms * frames / 1e3 / wall
+    m.insert("loop_realtime_factor".into(), json!(rtf));
+    // Where a loop second goes, in CPU: lavapipe's threads shade beside the loop on the same
+    // two cores, so per-frame wall timers would hide the renderer's cost. The VO runs on the
+    // loop thread: its timed share is taken out of that thread's time.
+    if let Some(cpu) = t["cpu_ms_per_sim_s"].as_object() {
+        let vo_ms = if sim_time > 0.0 {
+            vo * frames / sim_time
         } else {
             0.0
-        }
-    };
-    m.insert("loop_realtime_factor".into(), json!(rtf));
-    m.insert(
-        "loop_time_split".into(),
-        json!({
-            "render": split(render),
-            "vo": split(vo),
-            "rest": 1.0 - split(render) - split(vo),
-        }),
-    );
+        };
+        let get = |k: &str| cpu.get(k).and_then(Value::as_f64).unwrap_or(0.0);
+        let split = json!({
+            "render": get("render"),
+            "vo": vo_ms.min(get("loop")),
+            "lockstep_and_bookkeeping": (get("loop") - vo_ms).max(0.0),
+            "physics": get("physics"),
+            "flight_controller": get("flight_controller"),
+            "mavlink": get("mavlink"),
+            "other": get("other"),
+        });
+        let total: f64 = split
+            .as_object()
+            .expect("object")
+            .values()
+            .filter_map(Value::as_f64)
+            .sum();
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        m.insert("loop_cpu_ms_per_sim_s".into(), split);
+        m.insert("loop_cpu_ms_per_sim_s_total".into(), json!(total));
+        m.insert("cores".into(), json!(cores));
+        // With every core busy and nothing waiting, the loop could run this fast here.
+        m.insert(
+            "loop_realtime_factor_cpu_bound".into(),
+            json!(if total > 0.0 {
+                cores as f64 * 1e3 / total
+            } else {
+                0.0
+            }),
+        );
+    }
 
     let v = Value::Object(m);
     if let Some(dir) = args.out.parent() {
@@ -275,14 +296,23 @@ fn table(v: &Value) -> String {
         "physics               {:>8} steps/s\n",
         f("physics_steps_per_s")
     );
-    let sp = &v["loop_time_split"];
     s += &format!(
-        "closed loop           {:>8} × real time (render {:.0}%, VO {:.0}%, physics + FC + MAVLink {:.0}%)\n",
+        "closed loop           {:>8} × real time (office_hover, set-up left out)\n",
         f("loop_realtime_factor"),
-        100.0 * sp["render"].as_f64().unwrap_or(0.0),
-        100.0 * sp["vo"].as_f64().unwrap_or(0.0),
-        100.0 * sp["rest"].as_f64().unwrap_or(0.0),
     );
+    if let Some(cpu) = v["loop_cpu_ms_per_sim_s"].as_object() {
+        let parts: Vec<String> = cpu
+            .iter()
+            .map(|(k, x)| format!("{} {:.0}", k.replace('_', " "), x.as_f64().unwrap_or(0.0)))
+            .collect();
+        s += &format!(
+            "      CPU per sim second: {} = {} ms; on {} cores at most {} × real time\n",
+            parts.join(", "),
+            f("loop_cpu_ms_per_sim_s_total"),
+            v["cores"],
+            f("loop_realtime_factor_cpu_bound"),
+        );
+    }
     s += "ATE: Sim(3)-aligned for both; the peer takes each step's length from ground truth (the tutorial's scale source), ours has none.\n";
     s
 }
