@@ -48,7 +48,10 @@ fn bench_writes_every_figure_with_the_peer_beside_ours() {
         assert!(x.is_finite() && x > 0.0, "{k} = {x}");
     }
     // The renderer's CPU is counted where it is spent (lavapipe's threads), not in "the rest".
-    assert!(v["loop_cpu_ms_per_sim_s"]["render"].as_f64().unwrap() > 0.0, "{v:#}");
+    assert!(
+        v["loop_cpu_ms_per_sim_s"]["render"].as_f64().unwrap() > 0.0,
+        "{v:#}"
+    );
     assert!(v["adapter"].as_str().is_some_and(|a| !a.is_empty()));
     // On these 40 frames ORB may not yet have a map to score (null); the key must be there.
     assert!(

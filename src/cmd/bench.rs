@@ -249,6 +249,17 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// The closed loop's CPU parts, in the order the table prints them (largest first, as measured).
+const LOOP_CPU_PARTS: [&str; 7] = [
+    "render",
+    "vo",
+    "lockstep_and_bookkeeping",
+    "physics",
+    "flight_controller",
+    "mavlink",
+    "other",
+];
+
 fn table(v: &Value) -> String {
     let f = |k: &str| v[k].as_f64().map_or("–".into(), |x| format!("{x:.2}"));
     let mut s = format!(
@@ -301,14 +312,15 @@ fn table(v: &Value) -> String {
         f("loop_realtime_factor"),
     );
     if let Some(cpu) = v["loop_cpu_ms_per_sim_s"].as_object() {
-        let parts: Vec<String> = cpu
+        let parts: Vec<String> = LOOP_CPU_PARTS
             .iter()
-            .map(|(k, x)| format!("{} {:.0}", k.replace('_', " "), x.as_f64().unwrap_or(0.0)))
+            .filter_map(|k| cpu.get(*k).and_then(Value::as_f64).map(|x| (k, x)))
+            .map(|(k, x)| format!("{} {x:.0}", k.replace('_', " ")))
             .collect();
         s += &format!(
-            "      CPU per sim second: {} = {} ms; on {} cores at most {} × real time\n",
+            "      CPU per sim second: {} = {:.0} ms; on {} cores at most {} × real time\n",
             parts.join(", "),
-            f("loop_cpu_ms_per_sim_s_total"),
+            v["loop_cpu_ms_per_sim_s_total"].as_f64().unwrap_or(0.0),
             v["cores"],
             f("loop_realtime_factor_cpu_bound"),
         );
