@@ -4,8 +4,8 @@
 //!
 //! Why not per-frame timers: on 2 cores lavapipe's threads shade a frame *beside* the loop, so
 //! a frame's blocking wait is short while its cost shows up as every other thread waiting for
-//! a core. Only CPU time says where a loop second goes. Linux only (`/proc`); elsewhere
-//! [`Sample::now`] gives `None` and the figures are left out.
+//! a core. Only CPU time says where a loop second goes. Linux only (`/proc`, with scheduler
+//! statistics); elsewhere [`Sample::now`] gives `None` and the figures are left out.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -46,6 +46,8 @@ impl Split {
 impl Sample {
     /// This process's threads now, and the physics child's (by pid) when given.
     pub fn now(physics_child: Option<u32>) -> Option<Sample> {
+        // Kernels without scheduler statistics have no per-thread times to split by.
+        schedstat_s(Path::new("/proc/self"))?;
         let me = std::process::id();
         let mut threads = Vec::new();
         for entry in std::fs::read_dir("/proc/self/task").ok()? {
@@ -139,7 +141,7 @@ mod tests {
     #[test]
     fn a_busy_thread_shows_up_under_its_role_and_the_split_adds_up() {
         let Some(start) = Sample::now(None) else {
-            return; // not Linux
+            return; // not Linux, or no scheduler statistics
         };
         // A thread named like the stand-in's burns 0.15 s of its own CPU time, then waits
         // (still alive) while it is sampled.

@@ -42,16 +42,23 @@ fn bench_writes_every_figure_with_the_peer_beside_ours() {
         "loop_cpu_ms_per_sim_s_total",
         "loop_realtime_factor_cpu_bound",
     ] {
+        // Where /proc has no scheduler statistics the loop's CPU is not split by thread.
+        let split = k.starts_with("loop_cpu") || k.ends_with("cpu_bound");
+        if split && !std::path::Path::new("/proc/self/schedstat").exists() {
+            continue;
+        }
         let x = v[k]
             .as_f64()
             .unwrap_or_else(|| panic!("{k} missing: {v:#}"));
         assert!(x.is_finite() && x > 0.0, "{k} = {x}");
     }
     // The renderer's CPU is counted where it is spent (lavapipe's threads), not in "the rest".
-    assert!(
-        v["loop_cpu_ms_per_sim_s"]["render"].as_f64().unwrap() > 0.0,
-        "{v:#}"
-    );
+    if std::path::Path::new("/proc/self/schedstat").exists() {
+        assert!(
+            v["loop_cpu_ms_per_sim_s"]["render"].as_f64().unwrap() > 0.0,
+            "{v:#}"
+        );
+    }
     assert!(v["adapter"].as_str().is_some_and(|a| !a.is_empty()));
     // On these 40 frames ORB may not yet have a map to score (null); the key must be there.
     assert!(

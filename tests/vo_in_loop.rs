@@ -43,12 +43,12 @@ fn a_vo_run_repeats_byte_for_byte() {
         v
     };
     // Where the loop's CPU went: the renderer's threads and the MuJoCo child are counted, not
-    // hidden as "the rest" (on Linux, where /proc says).
+    // hidden as "the rest" (where /proc has scheduler statistics).
     let full: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(outs[0].join("metrics.json")).unwrap())
             .unwrap();
     let cpu = &full["timing"]["cpu_ms_per_sim_s"];
-    if cfg!(target_os = "linux") {
+    if Path::new("/proc/self/schedstat").exists() {
         for role in ["loop", "render", "physics", "flight_controller"] {
             assert!(cpu[role].as_f64().unwrap() > 0.0, "{role}: {cpu:#}");
         }
