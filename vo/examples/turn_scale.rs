@@ -5,9 +5,10 @@
 //!
 //! `cargo run --release -p vo --example turn_scale [LEVER_M] [TRIANGULATION_PARALLAX_DEG]`
 //! (defaults 0.08 m and the VO's default). With a perfect gyro and accelerometer at 400 Hz.
-//! 2026-12-13: 0.253 before the turn, 0.297 after (+18 %); lever 0.2 m: 0.202 (−20 %); at 1°
-//! parallax +8 % / +2 %. The same fault as office_tour's legs reading 16–22 % short after a
-//! corner, in seconds instead of a closed-loop flight.
+//! 2026-12-13: 0.253 before the turn, 0.297 after (+18 %); lever 0.2 m: 0.202 (−20 %): the
+//! fault behind office_tour's legs reading 16–22 % short after a corner, in seconds instead of
+//! a closed-loop flight. Since the keyframe window keeps the map's scale through its
+//! adjustments (`window::keep_scale`): 0.250 → 0.237 (−5 %); lever 0.2 m: 0.251 (0 %).
 
 #[path = "../tests/common/room.rs"]
 mod room;

@@ -1423,10 +1423,12 @@ impl Vo {
             .estimate(3)
             .map(|(m, spread)| (m, (2.0 * spread).max(FLOOR_SCALE_MIN_REL)));
         let from_imu = self.imu_scale.confirmed();
+        let in_use = self.scale_fit.map(|(m, _)| (m, current));
         let best = [from_height, from_floor, from_imu]
             .into_iter()
             .flatten()
             .filter(|(m, rel)| m.is_finite() && *m > 0.0 && rel.is_finite())
+            .filter(|fit| in_use.is_none_or(|cur| crate::scale::agrees(*fit, cur)))
             .min_by(|a, b| a.1.total_cmp(&b.1));
         if let Some((m, rel)) = best
             && rel < current

@@ -145,6 +145,23 @@ pub fn scale_sample(
 /// fraction of the points' mean distance.
 const MIN_FLOOR_WIDTH: f64 = 0.1;
 
+/// A new scale fit further from the one in use than this many of their combined σ (in log
+/// scale) is a broken fit, not a correction.
+pub const SCALE_JUMP_SIGMAS: f64 = 4.0;
+
+/// Whether a new fit (metres per unit, relative 1σ) may replace the one in use (the same, its
+/// σ grown since it was fitted). A map's scale wanders by per cent per keyframe; a fit
+/// that says it moved by 30× is a bad fit (a floor step read as a climb, a bending map),
+/// and adopting it would hand the flight controller poses metres off.
+pub fn agrees(fit: (f64, f64), in_use: (f64, f64)) -> bool {
+    let sigma = (fit.1 * fit.1 + in_use.1 * in_use.1).sqrt();
+    (fit.0 / in_use.0).ln().abs() <= SCALE_JUMP_SIGMAS * sigma
+}
+
+/// A change of height between two consecutive pairs beyond this is a step in the floor, m
+/// (a drone climbing at 2 m/s moves 7 cm between two frames at 30 per second).
+pub const FLOOR_STEP_M: f64 = 0.15;
+
 /// Metric scale from the rangefinder's height above the floor against the map's vertical
 /// coordinate: a drone that climbs (or descends) by Δh metres while its map position moves by
 /// Δz units along the vertical has Δh / Δz metres per unit, whatever the floor looks like in
@@ -178,9 +195,21 @@ impl HeightScale {
     }
 
     /// One pair: the map's vertical coordinate of the body (units) and the height (metres).
+    /// A height that jumps by more than [`FLOOR_STEP_M`] from the previous one is a new floor
+    /// under the beam (a desk, a box), not a climb: the pairs over the old floor are dropped,
+    /// or the fit would read the step against the map's millimetres of vertical noise as a
+    /// scale tens of times too large (office_tour seed 3 adopted 135 m per unit, against 3.9,
+    /// flying over the desk).
     pub fn push(&mut self, z_units: f64, height_m: f64) {
         if !(z_units.is_finite() && height_m.is_finite()) {
             return;
+        }
+        if self
+            .samples
+            .back()
+            .is_some_and(|(_, h)| (height_m - h).abs() > FLOOR_STEP_M)
+        {
+            self.samples.clear();
         }
         if self.samples.len() == self.capacity {
             self.samples.pop_front();
@@ -288,5 +317,32 @@ mod tests {
             flat.push(1.0, 1.2 + 0.001 * k as f64);
         }
         assert!(flat.estimate(0.01).is_none());
+    }
+
+    #[test]
+    fn a_desk_under_the_beam_is_a_new_floor_not_a_steep_scale() {
+        // 3.9 m per unit, level flight: the map's height wobbles by a millimetre in step with
+        // nothing, and the beam drops from the floor (1.2 m) onto a desk (0.45 m).
+        let mut hs = HeightScale::new(50);
+        for k in 0..40 {
+            let z = 1.2 / 3.9 + 0.0003 * ((k as f64) * 0.9).sin() - 0.0002 * (k >= 20) as u8 as f64;
+            let h = if k < 20 { 1.2 } else { 0.45 };
+            hs.push(z, h + 0.002 * ((k as f64) * 1.3).cos());
+        }
+        // Only the pairs over the desk are left: no vertical motion, so no (confident) answer.
+        assert_eq!(hs.len(), 20);
+        if let Some((s, rel)) = hs.estimate(0.01) {
+            assert!(rel > 0.5, "a confident scale from no climb: {s} ± {rel}");
+        }
+    }
+
+    #[test]
+    fn a_fit_thirty_times_the_scale_in_use_does_not_agree_a_correction_does() {
+        // office_tour seed 3: 3.93 m per unit with 15 % doubt, a fit of 135 ± 15 %.
+        assert!(!agrees((135.0, 0.15), (3.93, 0.15)));
+        // The same map 30 % off, fitted to 5 %: a correction.
+        assert!(agrees((5.1, 0.05), (3.93, 0.15)));
+        // A confident map and a confident fit 30 % apart: one of them is wrong.
+        assert!(!agrees((5.1, 0.02), (3.93, 0.02)));
     }
 }

@@ -24,7 +24,8 @@ const MAX_SHIFT_OF_DEPTH: f64 = 0.1;
 /// …and turn it by at most this much; more is a different solution, not a refinement.
 const MAX_TURN_RAD: f64 = 0.05;
 
-/// A sliding window of keyframes; the oldest two hold the gauge (and so the map's scale).
+/// A sliding window of keyframes; the oldest two hold the gauge, and the map's scale is kept
+/// as it was ([`KeyframeWindow::keep_scale`]).
 #[derive(Clone, Debug)]
 pub struct KeyframeWindow {
     frames: VecDeque<Keyframe>,
@@ -111,6 +112,49 @@ impl KeyframeWindow {
         })
     }
 
+    /// Undoes any change of the map's scale the adjustment made: the points and the free
+    /// keyframes are scaled back about the newest held keyframe's centre by the median change
+    /// of the points' distances from it. Two held keyframes fix the scale only through the
+    /// baseline between them; through a turn on the spot (or a hover) that is millimetres, the
+    /// scale is all but free, and the adjustment let it wander: in `examples/turn_scale` a
+    /// 90° turn rescaled the map by 8 % and 12 % at two keyframes, and it read +18 % after
+    /// the turn (−6 % with this), and wall_approach's forward flight held 0.38 m RMS off its
+    /// set-point (0.03 m with this). The price: where the window's geometry does pin the
+    /// scale, its correction is undone too (the KITTI drive's Sim(3) ATE 0.119 → 0.171 m;
+    /// undoing it only in turns kept KITTI at 0.135 m but lost wall_approach again).
+    fn keep_scale(&mut self, before: &[(u64, Vector3<f64>)], fixed: usize) {
+        let Some(anchor) = fixed.checked_sub(1).and_then(|i| self.poses.get(i)) else {
+            return;
+        };
+        let c = anchor.center();
+        let mut ratios: Vec<f64> = self
+            .used
+            .iter()
+            .zip(before)
+            .filter(|(u, _)| **u > 0)
+            .filter_map(|(u, (_, p0))| {
+                let d0 = (p0 - c).norm();
+                (d0 > 1e-9).then(|| (self.points[*u as usize - 1] - c).norm() / d0)
+            })
+            .collect();
+        if ratios.is_empty() {
+            return;
+        }
+        let mid = ratios.len() / 2;
+        let (_, k, _) = ratios.select_nth_unstable_by(mid, f64::total_cmp);
+        let k = *k;
+        if !(k.is_finite() && k > 0.0) {
+            return;
+        }
+        for p in &mut self.points {
+            *p = c + (*p - c) / k;
+        }
+        for pose in self.poses.iter_mut().skip(fixed) {
+            let centre = c + (pose.center() - c) / k;
+            pose.t = -pose.r * centre;
+        }
+    }
+
     /// Bundle-adjusts the window against `landmarks` ((track id, world point), increasing id),
     /// using the points seen by at least two keyframes; writes the refined points back and
     /// returns the refined newest pose. `None` when there is nothing to adjust.
@@ -180,6 +224,7 @@ impl KeyframeWindow {
             &self.links,
             params,
         );
+        self.keep_scale(landmarks, params.fixed);
         if !self.plausible(&report) {
             return None;
         }
@@ -256,5 +301,68 @@ mod tests {
         assert!(rep.final_cost < 1e-14, "{rep:?}");
         assert!((newest.center() - poses[3].center()).norm() < 1e-6);
         assert!((lms[5].1 - pts[5]).norm() < 1e-5);
+    }
+
+    /// Two held keyframes with one centre (a turn on the spot) leave the scale free: a newest
+    /// keyframe placed 50 % too far and noisy points must not rescale the map.
+    #[test]
+    fn a_window_turning_on_the_spot_keeps_the_map_scale() {
+        let pts: Vec<Vector3<f64>> = (0..60)
+            .map(|i| {
+                let a = i as f64;
+                Vector3::new(
+                    (a * 0.37).sin() * 2.0,
+                    (a * 0.71).cos(),
+                    4.0 + (a * 0.13).sin(),
+                )
+            })
+            .collect();
+        let yawed = |yaw: f64, centre: Vector3<f64>| {
+            let r = Rotation3::from_euler_angles(0.0, yaw, 0.0).into_inner();
+            PoseCw { r, t: -r * centre }
+        };
+        let truth = [
+            yawed(0.0, Vector3::zeros()),
+            yawed(0.05, Vector3::zeros()),
+            yawed(0.1, Vector3::new(0.01, 0.0, 0.004)),
+            yawed(0.15, Vector3::new(0.02, 0.0, 0.01)),
+        ];
+        let mut w = KeyframeWindow::new(4);
+        for (i, p) in truth.iter().enumerate() {
+            let start = if i >= 2 {
+                yawed(0.05 * i as f64, p.center() * 1.5)
+            } else {
+                *p
+            };
+            w.push(
+                start,
+                pts.iter().enumerate().map(|(j, x)| {
+                    let c = p.apply(x);
+                    (j as u64, Vector2::new(c.x / c.z, c.y / c.z))
+                }),
+                None,
+            );
+        }
+        // Depth noise of a few per cent, as two-view triangulation on a short baseline gives.
+        let lms0: Vec<(u64, Vector3<f64>)> = pts
+            .iter()
+            .enumerate()
+            .map(|(j, x)| (j as u64, x * (1.0 + 0.03 * (j as f64 * 1.7).sin())))
+            .collect();
+        let mut lms = lms0.clone();
+        let params = BundleParams {
+            huber: 0.01,
+            max_iterations: 30,
+            fixed: 2,
+        };
+        w.adjust(&mut lms, &params).unwrap();
+        let mut ratios: Vec<f64> = lms
+            .iter()
+            .zip(&lms0)
+            .map(|(a, b)| a.1.norm() / b.1.norm())
+            .collect();
+        ratios.sort_by(f64::total_cmp);
+        let k = ratios[ratios.len() / 2];
+        assert!((k - 1.0).abs() < 1e-6, "the map was rescaled by {k}");
     }
 }
