@@ -8,7 +8,7 @@
 //! 2026-12-13: 0.253 before the turn, 0.297 after (+18 %); lever 0.2 m: 0.202 (−20 %): the
 //! fault behind office_tour's legs reading 16–22 % short after a corner, in seconds instead of
 //! a closed-loop flight. Since the keyframe window keeps the map's scale through its
-//! adjustments (`window::keep_scale`): 0.250 → 0.237 (−5 %); lever 0.2 m: 0.251 (0 %).
+//! adjustments (`window::keep_scale`): 0.250 → 0.241 (−4 %); lever 0.2 m: 0.266 (+6 %).
 
 #[path = "../tests/common/room.rs"]
 mod room;

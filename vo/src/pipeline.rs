@@ -315,6 +315,14 @@ const HOLD_MAX_US: u64 = 3_000_000;
 /// How fast a hovering body may drift while the map is held through a turn, m/s (the claimed
 /// position's 1σ grows by this much a second).
 const HOLD_DRIFT_M_S: f64 = 0.1;
+/// While the map is held, the body's speed from the accelerometer counts only beyond this,
+/// m/s: an accelerometer bias of 0.02 m/s² would otherwise walk a hovering body 9 cm over a
+/// 3 s hold, where a leg's start (0.5 m/s² and more) passes it in a tenth of a second.
+const HOLD_SPEED_DEADBAND_M_S: f64 = 0.05;
+/// Time constant of the claimed velocity a hold starts from, s.
+const HOLD_VELOCITY_SMOOTHING_S: f64 = 0.3;
+/// Standard gravity, m/s².
+const GRAVITY: f64 = 9.80665;
 /// How fast the body may have moved, unseen, while the VO was lost, m/s: the doubt a
 /// re-initialised map inherits grows by this much per second of loss.
 const LOST_DRIFT_M_S: f64 = 0.5;
@@ -428,6 +436,12 @@ pub struct Vo {
     gyro_since_kf: GyroSince,
     /// The last gyro rate of the previous frame's IMU batch (holds until the next sample).
     held_imu: Option<ImuSample>,
+    /// The body's velocity while the map is held (world, m/s), from the last claimed
+    /// velocity and the accelerometer since ([`Vo::hold_through_turn`]).
+    hold_velocity: Vector3<f64>,
+    /// The recent claimed velocity, smoothed over [`HOLD_VELOCITY_SMOOTHING_S`] (world; m/s
+    /// once the scale is metric).
+    claimed_velocity: Vector3<f64>,
     /// Frames since the initialisation reference was (re)taken.
     frames_since_ref: u32,
     window: KeyframeWindow,
@@ -499,6 +513,8 @@ impl Vo {
             gyro_since_ref: GyroSince::default(),
             gyro_since_kf: GyroSince::default(),
             held_imu: None,
+            hold_velocity: Vector3::zeros(),
+            claimed_velocity: Vector3::zeros(),
             frames_since_ref: STILL_MIN_REF_FRAMES,
             window: KeyframeWindow::new(cfg.local_ba_keyframes),
             cfg,
@@ -618,7 +634,7 @@ impl Vo {
                         self.scale_from_range(r);
                     }
                 }
-                None => match self.hold_through_turn(f.t_us) {
+                None => match self.hold_through_turn(f.t_us, prev_t, f.imu, held_before) {
                     Some((h, keyframe_now)) => {
                         info = Some(h);
                         keyframe = keyframe_now;
@@ -1046,9 +1062,18 @@ impl Vo {
     /// poor-view rate. Held for at most [`HOLD_MAX_US`], while the image still tracks (a
     /// blank, dark or frozen picture is a loss), with the claimed position's doubt growing at
     /// [`HOLD_DRIFT_M_S`]. Returns the held pose's information and whether a keyframe was made.
-    fn hold_through_turn(&mut self, t_us: u64) -> Option<(Matrix6<f64>, bool)> {
+    fn hold_through_turn(
+        &mut self,
+        t_us: u64,
+        prev_t: Option<u64>,
+        imu: &[ImuSample],
+        held: Option<ImuSample>,
+    ) -> Option<(Matrix6<f64>, bool)> {
         let r_cw = self.rot_prior?.r;
         let (s, _) = self.scale_now()?;
+        if self.held_since_us.is_none() {
+            self.hold_velocity = self.claimed_velocity;
+        }
         let since = *self.held_since_us.get_or_insert(t_us);
         let held_s = t_us.saturating_sub(since) as f64 * 1e-6;
         if self.tracks.len() < 2 * self.cfg.min_inliers
@@ -1057,10 +1082,14 @@ impl Vo {
         {
             return None;
         }
-        // Body (map units) = camera centre + lever (metres) / scale, before and after.
+        // Body (map units) = camera centre + lever (metres) / scale, before and after; the body
+        // moves as the accelerometer says (a turn often runs into the next leg's start, and a
+        // body held still there gives the new points the mount's few centimetres of swing as
+        // their baseline instead of the leg's: office_tour's last leg read 2.7–5× short).
         let t_cb = self.cfg.body_from_camera.inverse().translation.vector;
         let r_wc_old = self.pose.r.transpose();
-        let body = self.pose.center() + r_wc_old * t_cb / s;
+        let moved = self.hold_displacement(prev_t, t_us, imu, held);
+        let body = self.pose.center() + r_wc_old * t_cb / s + moved / s;
         let c_new = body - r_cw.transpose() * t_cb / s;
         self.pose = PoseCw {
             r: r_cw,
@@ -1085,6 +1114,38 @@ impl Vo {
             self.new_keyframe(self.gyro_since_kf);
         }
         Some((cov.try_inverse()?, keyframe))
+    }
+
+    /// The body's displacement (world, metres) over (`prev_t`, `t_us`] while the map is held:
+    /// the held velocity, carried on by the accelerometer (gravity removed along the map's up),
+    /// counted beyond [`HOLD_SPEED_DEADBAND_M_S`].
+    fn hold_displacement(
+        &mut self,
+        prev_t: Option<u64>,
+        t_us: u64,
+        imu: &[ImuSample],
+        held: Option<ImuSample>,
+    ) -> Vector3<f64> {
+        let Some(from) = prev_t else {
+            return Vector3::zeros();
+        };
+        let r_wb = self.body_rotation(&self.pose);
+        let gravity = GRAVITY * self.up_world();
+        let mut v = self.hold_velocity;
+        let mut p = Vector3::zeros();
+        for_each_held(imu, held, (from, t_us), |cur, h| {
+            let a = Vector3::from(cur.accel);
+            if h <= 0.0 || !a.iter().all(|x| x.is_finite()) {
+                return;
+            }
+            v += (r_wb * a - gravity) * h;
+            let speed = v.norm();
+            if speed > HOLD_SPEED_DEADBAND_M_S {
+                p += v * ((speed - HOLD_SPEED_DEADBAND_M_S) / speed * h);
+            }
+        });
+        self.hold_velocity = v;
+        p
     }
 
     fn lose(&mut self) {
@@ -1519,6 +1580,11 @@ impl Vo {
             (Some(dt), true) if dt > 0.0 => (out_pos - self.prev_out_pos) / dt,
             _ => Vector3::zeros(),
         };
+        // Smoothed: a velocity from two frames' positions jitters by tenths of a m/s.
+        if let (true, true, Some(dt)) = (velocity_ok, self.held_since_us.is_none(), dt) {
+            let a = (dt / HOLD_VELOCITY_SMOOTHING_S).min(1.0);
+            self.claimed_velocity += (velocity - self.claimed_velocity) * a;
+        }
         self.prev_out_pos = out_pos;
         let info = if tracking { info } else { None };
         let scale_doubt = self.scale_doubt_m;

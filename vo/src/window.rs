@@ -24,6 +24,18 @@ const MAX_SHIFT_OF_DEPTH: f64 = 0.1;
 /// …and turn it by at most this much; more is a different solution, not a refinement.
 const MAX_TURN_RAD: f64 = 0.05;
 
+/// Held keyframes closer together than this fraction of the map's median depth (0.6° of
+/// parallax) leave its scale to [`KeyframeWindow::keep_scale`]. Measured where adjustments
+/// rescaled the map wrongly: a turn on the spot 0.8–0.9 %, wall_approach slowing to a stop
+/// 0.3–0.5 %; the KITTI drive, whose rescalings are corrections, 1.1 % and more.
+const UNPINNED_BASELINE_OF_DEPTH: f64 = 0.01;
+
+/// A window whose keyframes turn through more than this is a turn (on the spot, or nearly):
+/// its scale rests on the camera's swing, however far apart the held keyframes are
+/// (yaw_in_place: 3 of 3 CI seeds with it, 2 without; the KITTI drive turns 0.17–0.46 rad
+/// over a window).
+const TURNING_WINDOW_RAD: f64 = 0.6;
+
 /// A sliding window of keyframes; the oldest two hold the gauge, and the map's scale is kept
 /// as it was ([`KeyframeWindow::keep_scale`]).
 #[derive(Clone, Debug)]
@@ -112,21 +124,38 @@ impl KeyframeWindow {
         })
     }
 
-    /// Undoes any change of the map's scale the adjustment made: the points and the free
-    /// keyframes are scaled back about the newest held keyframe's centre by the median change
-    /// of the points' distances from it. Two held keyframes fix the scale only through the
-    /// baseline between them; through a turn on the spot (or a hover) that is millimetres, the
-    /// scale is all but free, and the adjustment let it wander: in `examples/turn_scale` a
+    /// Undoes any change of the map's scale the adjustment made while the held keyframes are
+    /// closer than [`UNPINNED_BASELINE_OF_DEPTH`] or the window turns through more than
+    /// [`TURNING_WINDOW_RAD`]: the points and the free keyframes are
+    /// scaled back about the newest held keyframe's centre by the median change of the
+    /// points' distances from it. Two held keyframes fix the scale only through the baseline
+    /// between them; through a turn on the spot (or a hover) that is millimetres, the scale
+    /// is all but free, and the adjustment let it wander: in `examples/turn_scale` a
     /// 90° turn rescaled the map by 8 % and 12 % at two keyframes, and it read +18 % after
-    /// the turn (−6 % with this), and wall_approach's forward flight held 0.38 m RMS off its
-    /// set-point (0.03 m with this). The price: where the window's geometry does pin the
-    /// scale, its correction is undone too (the KITTI drive's Sim(3) ATE 0.119 → 0.171 m;
-    /// undoing it only in turns kept KITTI at 0.135 m but lost wall_approach again).
+    /// the turn (−4 % with this), and wall_approach's forward flight held 0.38 m RMS off its
+    /// set-point (0.03 m with this).
     fn keep_scale(&mut self, before: &[(u64, Vector3<f64>)], fixed: usize) {
         let Some(anchor) = fixed.checked_sub(1).and_then(|i| self.poses.get(i)) else {
             return;
         };
         let c = anchor.center();
+        // Held keyframes further apart pin the scale, and an adjustment that rescales the map
+        // there corrects it (the KITTI drive: 1.1–9.6 % of the depth, rescaled by −4…+3 %;
+        // undoing those took its Sim(3) ATE from 0.079 to 0.35 m).
+        let mut depth: Vec<f64> = before.iter().map(|(_, p)| (p - c).norm()).collect();
+        if depth.is_empty() {
+            return;
+        }
+        let mid = depth.len() / 2;
+        let (_, median, _) = depth.select_nth_unstable_by(mid, f64::total_cmp);
+        let oldest = &self.poses[0];
+        let newest = self.poses.last().expect("the anchor is one of them");
+        let turned = Rotation3::from_matrix_unchecked(newest.r * oldest.r.transpose()).angle();
+        if (c - oldest.center()).norm() >= UNPINNED_BASELINE_OF_DEPTH * *median
+            && turned < TURNING_WINDOW_RAD
+        {
+            return;
+        }
         let mut ratios: Vec<f64> = self
             .used
             .iter()

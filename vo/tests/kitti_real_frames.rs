@@ -106,9 +106,8 @@ fn kitti_snippet_sim3_ate_is_small() {
     let (tracked, _, ate, path) = run_snippet(|_| {}, false);
     // Measured (seed 0, 300 features): 37 of 51 frames tracked (the first ones wait for
     // parallax: the car turns 2.5°/frame, so rotation-compensated parallax grows only
-    // ~0.1°/frame), Sim(3) ATE 0.171 m over 37.9 m (0.119 before the keyframe window kept
-    // its scale through adjustments, `window::keep_scale`). The bound is 1 % of the path (~2×
-    // the measured value, still far below what a broken frontend or geometry scores: metres).
+    // ~0.1°/frame), Sim(3) ATE 0.119 m over 37.9 m. The bound is 1 % of the path (~3× the
+    // measured value, still far below what a broken frontend or geometry scores: metres).
     assert!(tracked >= 34, "tracked only {tracked} frames");
     assert!(ate < 0.01 * path, "Sim(3) ATE {ate} m over {path} m");
 }
