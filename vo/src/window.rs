@@ -138,6 +138,12 @@ impl KeyframeWindow {
         let Some(anchor) = fixed.checked_sub(1).and_then(|i| self.poses.get(i)) else {
             return;
         };
+        // Without the gyro's links the keyframes' rotations are free too, and a rescaling
+        // comes with the rotations it corrects: undone, the rendered office_tour flown
+        // without an IMU (`vobench vo`, 2250 frames) went from 0.44 to 0.59 m Sim(3) ATE.
+        if self.links.is_empty() {
+            return;
+        }
         let c = anchor.center();
         // Held keyframes further apart pin the scale, and an adjustment that rescales the map
         // there corrects it (the KITTI drive: 1.1–9.6 % of the depth, rescaled by −4…+3 %;
@@ -332,8 +338,9 @@ mod tests {
         assert!((lms[5].1 - pts[5]).norm() < 1e-5);
     }
 
-    /// Two held keyframes with one centre (a turn on the spot) leave the scale free: a newest
-    /// keyframe placed 50 % too far and noisy points must not rescale the map.
+    /// Two held keyframes with one centre (a turn on the spot, the gyro linking them) leave
+    /// the scale free: a newest keyframe placed 50 % too far and noisy points must not
+    /// rescale the map.
     #[test]
     fn a_window_turning_on_the_spot_keeps_the_map_scale() {
         let pts: Vec<Vector3<f64>> = (0..60)
@@ -369,7 +376,11 @@ mod tests {
                     let c = p.apply(x);
                     (j as u64, Vector2::new(c.x / c.z, c.y / c.z))
                 }),
-                None,
+                // The gyro's turn from the previous keyframe.
+                i.checked_sub(1).map(|h| {
+                    let r_ji = p.r * truth[h].r.transpose();
+                    (Rotation3::from_matrix_unchecked(r_ji), 1.0)
+                }),
             );
         }
         // Depth noise of a few per cent, as two-view triangulation on a short baseline gives.
