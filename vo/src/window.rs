@@ -280,9 +280,9 @@ mod tests {
     use super::*;
     use nalgebra::Rotation3;
 
-    #[test]
-    fn adjusting_a_window_pulls_a_displaced_point_and_newest_pose_back() {
-        let pts: Vec<Vector3<f64>> = (0..40)
+    /// `n` points spread over a wall-like patch 3–5 units ahead.
+    fn scene_points(n: usize) -> Vec<Vector3<f64>> {
+        (0..n)
             .map(|i| {
                 let a = i as f64;
                 Vector3::new(
@@ -291,7 +291,12 @@ mod tests {
                     4.0 + (a * 0.13).sin(),
                 )
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn adjusting_a_window_pulls_a_displaced_point_and_newest_pose_back() {
+        let pts = scene_points(40);
         let poses: Vec<PoseCw> = (0..4)
             .map(|i| {
                 let r = Rotation3::from_euler_angles(0.0, 0.02 * i as f64, 0.0).into_inner();
@@ -343,16 +348,7 @@ mod tests {
     /// rescale the map.
     #[test]
     fn a_window_turning_on_the_spot_keeps_the_map_scale() {
-        let pts: Vec<Vector3<f64>> = (0..60)
-            .map(|i| {
-                let a = i as f64;
-                Vector3::new(
-                    (a * 0.37).sin() * 2.0,
-                    (a * 0.71).cos(),
-                    4.0 + (a * 0.13).sin(),
-                )
-            })
-            .collect();
+        let pts = scene_points(60);
         let yawed = |yaw: f64, centre: Vector3<f64>| {
             let r = Rotation3::from_euler_angles(0.0, yaw, 0.0).into_inner();
             PoseCw { r, t: -r * centre }
