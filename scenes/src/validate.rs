@@ -440,12 +440,11 @@ fn sensors(c: &mut Checker) {
     }
     if let Some(k) = vo.local_ba_keyframes
         && k != 0
+        && !(3..=20).contains(&k)
     {
-        c.in_range(
+        c.fail(
             root().key("vo").key("local_ba_keyframes"),
-            k as f64,
-            3.0,
-            20.0,
+            format!("must be 0 (no bundle adjustment) or within 3..=20, got {k}"),
         );
     }
     let link = &c.s.link;

@@ -18,7 +18,7 @@ use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 use crate::pipeline::{ImuSample, for_each_held};
 
 /// Standard gravity, m/s².
-const G: f64 = 9.80665;
+pub(crate) const G: f64 = 9.80665;
 /// The least position error a map is credited with, as a fraction of the window's extent.
 const POS_FLOOR: f64 = 0.002;
 /// Frames over which the map's position errors are correlated (see [`ImuScale::estimate`]).

@@ -321,8 +321,6 @@ const HOLD_DRIFT_M_S: f64 = 0.1;
 const HOLD_SPEED_DEADBAND_M_S: f64 = 0.05;
 /// Time constant of the claimed velocity a hold starts from, s.
 const HOLD_VELOCITY_SMOOTHING_S: f64 = 0.3;
-/// Standard gravity, m/s².
-const GRAVITY: f64 = 9.80665;
 /// How fast the body may have moved, unseen, while the VO was lost, m/s: the doubt a
 /// re-initialised map inherits grows by this much per second of loss.
 const LOST_DRIFT_M_S: f64 = 0.5;
@@ -1130,7 +1128,7 @@ impl Vo {
             return Vector3::zeros();
         };
         let r_wb = self.body_rotation(&self.pose);
-        let gravity = GRAVITY * self.up_world();
+        let gravity = crate::imu_scale::G * self.up_world();
         let mut v = self.hold_velocity;
         let mut p = Vector3::zeros();
         for_each_held(imu, held, (from, t_us), |cur, h| {
@@ -1772,7 +1770,7 @@ impl GyroSince {
 }
 
 /// Median (reorders `v`); 0 for an empty slice.
-fn median(v: &mut [f64]) -> f64 {
+pub(crate) fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return 0.0;
     }

@@ -7,6 +7,7 @@ use std::collections::VecDeque;
 use nalgebra::{Rotation3, Vector2, Vector3};
 
 use crate::bundle::{BundleParams, BundleReport, Observation, RotationLink, bundle_adjust};
+use crate::pipeline::median;
 use crate::pnp::PoseCw;
 
 #[derive(Clone, Debug)]
@@ -114,9 +115,7 @@ impl KeyframeWindow {
         };
         let c = newest.center();
         let mut depth: Vec<f64> = self.points.iter().map(|p| (p - c).norm()).collect();
-        let mid = depth.len() / 2;
-        let (_, median, _) = depth.select_nth_unstable_by(mid, f64::total_cmp);
-        let limit = MAX_SHIFT_OF_DEPTH * *median;
+        let limit = MAX_SHIFT_OF_DEPTH * median(&mut depth);
         self.frames.iter().zip(&self.poses).all(|(k, p)| {
             let turn = ((k.pose.r.transpose() * p.r).trace() - 1.0) / 2.0;
             (k.pose.center() - p.center()).norm() <= limit
@@ -133,7 +132,7 @@ impl KeyframeWindow {
     /// is all but free, and the adjustment let it wander: in `examples/turn_scale` a
     /// 90° turn rescaled the map by 8 % and 12 % at two keyframes, and it read +18 % after
     /// the turn (−4 % with this), and wall_approach's forward flight held 0.38 m RMS off its
-    /// set-point (0.03 m with this).
+    /// set-point (0.04 m with this, median of the CI seeds).
     fn keep_scale(&mut self, before: &[(u64, Vector3<f64>)], fixed: usize) {
         let Some(anchor) = fixed.checked_sub(1).and_then(|i| self.poses.get(i)) else {
             return;
@@ -149,15 +148,10 @@ impl KeyframeWindow {
         // there corrects it (the KITTI drive: 1.1–9.6 % of the depth, rescaled by −4…+3 %;
         // undoing those took its Sim(3) ATE from 0.079 to 0.35 m).
         let mut depth: Vec<f64> = before.iter().map(|(_, p)| (p - c).norm()).collect();
-        if depth.is_empty() {
-            return;
-        }
-        let mid = depth.len() / 2;
-        let (_, median, _) = depth.select_nth_unstable_by(mid, f64::total_cmp);
         let oldest = &self.poses[0];
         let newest = self.poses.last().expect("the anchor is one of them");
         let turned = Rotation3::from_matrix_unchecked(newest.r * oldest.r.transpose()).angle();
-        if (c - oldest.center()).norm() >= UNPINNED_BASELINE_OF_DEPTH * *median
+        if (c - oldest.center()).norm() >= UNPINNED_BASELINE_OF_DEPTH * median(&mut depth)
             && turned < TURNING_WINDOW_RAD
         {
             return;
@@ -172,12 +166,8 @@ impl KeyframeWindow {
                 (d0 > 1e-9).then(|| (self.points[*u as usize - 1] - c).norm() / d0)
             })
             .collect();
-        if ratios.is_empty() {
-            return;
-        }
-        let mid = ratios.len() / 2;
-        let (_, k, _) = ratios.select_nth_unstable_by(mid, f64::total_cmp);
-        let k = *k;
+        // No point to compare (median 0) or a degenerate change: nothing to undo.
+        let k = median(&mut ratios);
         if !(k.is_finite() && k > 0.0) {
             return;
         }
