@@ -3,12 +3,15 @@
 //! swings on its mount's lever), then a forward leg. Prints the map's units per metre on each
 //! half second of motion; a map that keeps its scale prints the same figure before and after.
 //!
-//! `cargo run --release -p vo --example turn_scale [LEVER_M] [TRIANGULATION_PARALLAX_DEG]`
-//! (defaults 0.08 m and the VO's default). With a perfect gyro and accelerometer at 400 Hz.
+//! `cargo run --release -p vo --example turn_scale [LEVER_M] [TRIANGULATION_PARALLAX_DEG]
+//! [TURN_DEG]` (defaults 0.08 m, the VO's default and 90°; 0° hovers instead of turning). With a perfect gyro and accelerometer at 400 Hz.
 //! 2026-12-13: 0.253 before the turn, 0.297 after (+18 %); lever 0.2 m: 0.202 (−20 %): the
 //! fault behind office_tour's legs reading 16–22 % short after a corner, in seconds instead of
 //! a closed-loop flight. Since the keyframe window keeps the map's scale through its
 //! adjustments (`window::keep_scale`): 0.250 → 0.241 (−4 %); lever 0.2 m: 0.266 (+6 %).
+//! 2026-12-14: 0.253 → 0.237 (−6 %) at 90°, 0.253 → 0.254 at 30°. What a turn leaves of the
+//! map's scale is re-learned by the accelerometer at the next leg's start
+//! (`scale_filter`); this example flies no rangefinder and prints the map's own units.
 
 #[path = "../tests/common/room.rs"]
 mod room;
@@ -27,12 +30,13 @@ const IMU_HZ: f64 = 400.0;
 /// The flight: body position and camera rotation (camera axes: x right, y down, z forward).
 struct Flight {
     lever: Vector3<f64>,
+    turn_rad: f64,
 }
 
 impl Flight {
     fn yaw(&self, t: f64) -> f64 {
         let k = ((t - SIDE_S) / TURN_S).clamp(0.0, 1.0);
-        -std::f64::consts::FRAC_PI_2 * k * k * (3.0 - 2.0 * k)
+        -self.turn_rad * k * k * (3.0 - 2.0 * k)
     }
     fn rot(&self, t: f64) -> UnitQuaternion<f64> {
         UnitQuaternion::from_axis_angle(&Vector3::y_axis(), self.yaw(t))
@@ -74,6 +78,7 @@ fn main() {
     let arg = |i: usize| std::env::args().nth(i).and_then(|a| a.parse::<f64>().ok());
     let flight = Flight {
         lever: Vector3::new(0.0, 0.0, arg(1).unwrap_or(0.08)),
+        turn_rad: arg(3).unwrap_or(90.0).to_radians(),
     };
     let (w, h, f) = (640usize, 480usize, 320.0);
     let mut cfg = VoConfig::new(CameraIntrinsics::pinhole(w, h, f, f, 320.0, 240.0));

@@ -128,7 +128,7 @@ impl ImuScale {
         let mut r_next = r_map;
         match self.last {
             Some(a) if usable && t_us > a.t_us && (held.is_some() || !imu.is_empty()) => {
-                let (dv, dp, r_end) = integrate(imu, held, &a, t_us, &(-G * up));
+                let (dv, dp, r_end) = integrate_step(imu, held, a.r_wb, a.t_us, t_us, &(-G * up));
                 let dt = (t_us - a.t_us) as f64 * 1e-6;
                 self.steps.push_back(Step {
                     dt,
@@ -217,19 +217,20 @@ impl ImuScale {
     }
 }
 
-/// World-frame velocity change and displacement from rest over (`a.t_us`, `to_us`]: each
+/// World-frame velocity change and displacement from rest over (`from_us`, `to_us`]: each
 /// sample's rates hold until the next, `held` covers the start ([`for_each_held`]); the
-/// rotation starts at the map's and follows the gyro.
-fn integrate(
+/// rotation starts at `r_wb` (the map's) and follows the gyro.
+pub(crate) fn integrate_step(
     imu: &[ImuSample],
     held: Option<ImuSample>,
-    a: &Anchor,
+    r_wb: Rotation3<f64>,
+    from_us: u64,
     to_us: u64,
     gravity: &Vector3<f64>,
 ) -> (Vector3<f64>, Vector3<f64>, Rotation3<f64>) {
-    let mut r = a.r_wb;
+    let mut r = r_wb;
     let (mut v, mut p) = (Vector3::zeros(), Vector3::zeros());
-    for_each_held(imu, held, (a.t_us, to_us), |cur, h| {
+    for_each_held(imu, held, (from_us, to_us), |cur, h| {
         if h <= 0.0 {
             return;
         }

@@ -20,6 +20,7 @@ pub mod pnp;
 pub mod pyramid;
 pub mod ransac;
 pub mod scale;
+pub mod scale_filter;
 pub mod triangulate;
 pub mod window;
 

@@ -26,6 +26,7 @@ use crate::pnp::{PoseCw, RotationPrior, pnp_ransac_with_prior};
 use crate::pyramid::Pyramid;
 use crate::ransac::{RelativePose, essential_ransac, rotation_ransac, translation_ransac};
 use crate::scale::{HeightScale, ScaleEstimator, scale_sample};
+use crate::scale_filter::{FrameMotion, ScaleFilter};
 use crate::triangulate::{parallax, reprojection_error2, triangulate};
 use crate::window::KeyframeWindow;
 
@@ -412,6 +413,8 @@ pub struct Vo {
     heights: HeightScale,
     /// Accelerometer against the map's motion over a sliding window.
     imu_scale: ImuScale,
+    /// Once the map has a scale: the filter that keeps it with the accelerometer.
+    scale_filter: ScaleFilter,
     /// Adopted scale (metres per unit) and its relative 1σ when adopted.
     scale_fit: Option<(f64, f64)>,
     /// Keyframes since the scale fit in use, each counted by its parallax against the
@@ -500,6 +503,7 @@ impl Vo {
             init_ref_range: None,
             heights: HeightScale::new(HEIGHT_WINDOW),
             imu_scale: ImuScale::new(cfg.imu_scale_window_s),
+            scale_filter: ScaleFilter::default(),
             scale_fit: None,
             keyframes_since_fit: 0.0,
             out_at_init: Vector3::zeros(),
@@ -665,6 +669,17 @@ impl Vo {
             body.map(|b| (b.r_wb, b.cam, b.lever)),
             &up,
         );
+        let full = self.deg(self.cfg.keyframe_parallax_deg);
+        self.scale_filter.observe(&FrameMotion {
+            t_us: f.t_us,
+            imu: f.imu,
+            held: held_before,
+            pose: body.map(|b| (b.r_wb, b.cam, b.lever)),
+            measured: self.held_since_us.is_none(),
+            up,
+            depth: self.median_depth,
+            keyframe: kf_parallax.map_or(if keyframe { 1.0 } else { 0.0 }, |p| (p / full).min(1.0)),
+        });
         if let Some(body) = body {
             self.update_scale(kf_parallax, body, &up);
         }
@@ -1023,6 +1038,7 @@ impl Vo {
         // A new map has new units: fit its scale afresh, starting from the reference frame.
         self.heights.clear();
         self.imu_scale.clear();
+        self.scale_filter.clear();
         self.scale_fit = None;
         self.keyframes_since_fit = 0.0;
         self.out_at_init = self.out_cam;
@@ -1068,7 +1084,7 @@ impl Vo {
         held: Option<ImuSample>,
     ) -> Option<(Matrix6<f64>, bool)> {
         let r_cw = self.rot_prior?.r;
-        let (s, _) = self.scale_now()?;
+        let (s, _) = self.scale_in_use()?;
         if self.held_since_us.is_none() {
             self.hold_velocity = self.claimed_velocity;
         }
@@ -1481,17 +1497,35 @@ impl Vo {
             .scale
             .estimate(3)
             .map(|(m, spread)| (m, (2.0 * spread).max(FLOOR_SCALE_MIN_REL)));
-        let from_imu = self.imu_scale.confirmed();
+        let window = self.imu_scale.confirmed();
+        let kept = self.scale_filter.estimate();
         let in_use = self.scale_fit.map(|(m, _)| (m, current));
-        let best = [from_height, from_floor, from_imu]
-            .into_iter()
-            .flatten()
-            .filter(|(m, rel)| m.is_finite() && *m > 0.0 && rel.is_finite())
-            .filter(|fit| in_use.is_none_or(|cur| crate::scale::agrees(*fit, cur)))
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        if let Some((m, rel)) = best
+        let best = [
+            (from_height, false),
+            (from_floor, false),
+            (window.filter(|_| !self.scale_filter.started()), false),
+            (kept, true),
+        ]
+        .into_iter()
+        .filter_map(|(fit, filtered)| fit.map(|f| (f, filtered)))
+        .filter(|((m, rel), _)| m.is_finite() && *m > 0.0 && rel.is_finite())
+        // The filter follows the map through its changes (it gates each frame itself); a
+        // fit from a window is checked against the scale in use.
+        .filter(|(fit, filtered)| {
+            *filtered || in_use.is_none_or(|cur| crate::scale::agrees(*fit, cur))
+        })
+        .min_by(|a, b| a.0.1.total_cmp(&b.0.1));
+        if let Some(((m, rel), filtered)) = best
             && rel < current
         {
+            if !self.scale_filter.started() {
+                // Only a scale good enough to place the output with starts the filter.
+                if rel <= self.cfg.max_scale_rel_sigma {
+                    self.scale_filter.start(m, rel);
+                }
+            } else if !filtered {
+                self.scale_filter.fuse_scale(m, rel);
+            }
             self.scale_fit = Some((m, rel));
             self.keyframes_since_fit = 0.0;
             // While the map is young, its whole displacement is re-placed with the better
@@ -1503,7 +1537,15 @@ impl Vo {
         }
     }
 
-    /// The scale in use and its relative 1σ now; `None` while unknown or too uncertain.
+    /// The scale the output is placed with and its relative 1σ: the filter's once it has
+    /// started (its doubt reaches the output through [`ScaleFilter::output_step`], so a scale
+    /// left uncertain by a turn on the spot, where the camera hardly moves, still places the
+    /// output), before that the adopted fit's.
+    fn scale_in_use(&self) -> Option<(f64, f64)> {
+        self.scale_filter.scale().or_else(|| self.scale_now())
+    }
+
+    /// The adopted fit and its relative 1σ now; `None` while unknown or too uncertain.
     fn scale_now(&self) -> Option<(f64, f64)> {
         let (m, rel) = self.scale_fit?;
         let rel = scale_doubt_after(rel, self.keyframes_since_fit);
@@ -1538,7 +1580,7 @@ impl Vo {
         let BodyParts {
             cam: p_int, lever, ..
         } = self.body_parts(&self.pose);
-        let scale = self.scale_now();
+        let scale = self.scale_in_use();
         let metric_needed = self.cfg.require_metric_scale || self.range_seen;
         // Without a scale where metres are needed, nothing is claimed; the output waits and is
         // placed in metres, from the map's reference frame, once the scale is known.
@@ -1553,18 +1595,35 @@ impl Vo {
         self.prev_claimed = tracking;
         let scale_rel = scale.map(|(_, rel)| rel).unwrap_or(0.0);
         if let (true, Some(s)) = (tracking, s) {
+            let filtered = self.scale_filter.started();
             if self.placed_in_map {
-                let step = s * (p_int - self.prev_internal_cam);
+                let d = p_int - self.prev_internal_cam;
+                let step = if filtered {
+                    self.scale_filter.output_step(&d)
+                } else {
+                    self.scale_doubt_m += scale_rel * s * d.norm();
+                    s * d
+                };
                 self.out_cam += step;
                 self.path_since_init += step.norm();
-                self.scale_doubt_m += scale_rel * step.norm();
             } else {
-                let placed = self.out_at_init + s * (p_int - self.int_at_init);
+                let d = p_int - self.int_at_init;
+                let placed = self.out_at_init
+                    + if filtered {
+                        self.scale_filter.restart_output();
+                        self.scale_filter.output_step(&d)
+                    } else {
+                        s * d
+                    };
                 self.path_since_init += (placed - self.out_cam).norm();
                 self.out_cam = placed;
                 self.placed_in_map = true;
                 // Re-placed whole with this scale: its doubt covers all of it.
-                self.scale_doubt_m = scale_rel * self.path_since_init;
+                self.scale_doubt_m = if filtered {
+                    0.0
+                } else {
+                    scale_rel * self.path_since_init
+                };
             }
             // Only claimed positions advance the output's anchor in the map: while the pose
             // is held back (the scale too doubtful, a frozen picture) the map still follows
@@ -1619,6 +1678,12 @@ impl Vo {
                         c[(k, k)] +=
                             drift * drift + scale_doubt * scale_doubt + turn_var + self.carried_var;
                         c[(k + 3, k + 3)] += self.rot_var;
+                    }
+                    let from_filter = self.scale_filter.output_variance();
+                    for r in 0..3 {
+                        for k in 0..3 {
+                            c[(r, k)] += from_filter[(r, k)];
+                        }
                     }
                     let vcov = match dt {
                         Some(dt) if dt > 0.0 && velocity_ok => local_pos * (2.0 / (dt * dt)),

@@ -407,7 +407,7 @@ fn a_creeping_camera_is_not_claimed_still_after_its_features_are_reborn() {
 fn a_long_turn_on_the_spot_holds_the_map_and_keeps_claiming() {
     let mount = Isometry3::translation(0.05, 0.0, 0.0);
     let mut vo = mounted_vo(mount);
-    let frame = |vo: &mut Vo, i: usize, body: &Isometry3<f64>, omega: Vector3<f64>| {
+    let frame = |vo: &mut Vo, i: usize, body: &Isometry3<f64>, imu: &[vo::ImuSample]| {
         vo.process(&FrameInput {
             t_us: i as u64 * 33_333,
             image: ImageView::new(&render(&(body * mount), false), W, H, W).unwrap(),
@@ -415,13 +415,13 @@ fn a_long_turn_on_the_spot_holds_the_map_and_keeps_claiming() {
                 t_us: i as u64 * 33_333,
                 metres: 1.2,
             }),
-            imu: &gyro_for(i, omega),
+            imu,
         })
         .unwrap()
     };
     let rate = Vector3::new(0.0, 0.002 / 0.033_333, 0.0);
     for i in 0..70 {
-        frame(&mut vo, i, &pose_at(i), rate);
+        frame(&mut vo, i, &pose_at(i), &gyro_for(i, rate));
     }
     let start = pose_at(69);
     let turn = -0.03; // rad per frame, to the left (toward the side wall)
@@ -429,12 +429,17 @@ fn a_long_turn_on_the_spot_holds_the_map_and_keeps_claiming() {
     let mut last = None;
     for k in 1..=50 {
         let body = yawed_on_the_spot(&start, turn * k as f64);
-        let e = frame(
-            &mut vo,
-            69 + k,
-            &body,
-            Vector3::new(0.0, turn / 0.033_333, 0.0),
-        );
+        let mut imu = gyro_for(69 + k, Vector3::new(0.0, turn / 0.033_333, 0.0));
+        if k == 1 {
+            // The body stops dead where the turn starts, and its accelerometer says so: the
+            // 0.65 m/s of pose_at (world = the first camera's axes) undone within the frame.
+            let v_body = start.rotation.inverse() * Vector3::new(0.6, 0.0, 0.24);
+            for s in &mut imu[..4] {
+                let a = Vector3::from(s.accel) - v_body / 0.033_333;
+                s.accel = a.into();
+            }
+        }
+        let e = frame(&mut vo, 69 + k, &body, &imu);
         assert!(
             e.quality > 0,
             "frame {k} of the turn claims nothing: {:?}",
