@@ -70,7 +70,11 @@ pub struct VoConfig {
     pub min_inliers: usize,
     /// The inliers must cover at least this many cells of a 4×4 grid over the image.
     pub min_spread_cells: usize,
-    /// 1σ drift growth as a fraction of distance travelled (for the covariance).
+    /// 1σ drift growth as a fraction of distance travelled (for the covariance). 1 %: the
+    /// tour drifts 0.3–1.7 % with the scale filter, and at 2 % its claimed 3σ grew to 3.3 m
+    /// against a true error of 0.12 m, so the flight controller leaned on its own IMU (the
+    /// CI seeds' worst waypoint miss 0.47 m at 2 %, 0.26 m at 1 %; every claimed pose of the
+    /// suite is still inside 3σ on ≥ 99.7 % of frames).
     pub drift_per_distance: f64,
     /// Rangefinder noise (1σ), metres: how far the height-against-map scale fit is trusted.
     pub range_sigma_m: f64,
@@ -111,7 +115,7 @@ impl VoConfig {
             keyframe_parallax_deg: 2.0,
             min_inliers: 20,
             min_spread_cells: 4,
-            drift_per_distance: 0.02,
+            drift_per_distance: 0.01,
             range_sigma_m: 0.02,
             require_metric_scale: false,
             max_scale_rel_sigma: 0.25,
