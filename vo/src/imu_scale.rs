@@ -121,13 +121,10 @@ impl ImuScale {
             self.clear();
             return;
         };
-        let usable = imu
-            .iter()
-            .all(|s| s.accel.iter().chain(&s.gyro).all(|v| v.is_finite()));
         let r_map = Rotation3::from_matrix_unchecked(r_wb);
         let mut r_next = r_map;
         match self.last {
-            Some(a) if usable && t_us > a.t_us && (held.is_some() || !imu.is_empty()) => {
+            Some(a) if integrable(imu, held, a.t_us, t_us) => {
                 let (dv, dp, r_end) = integrate_step(imu, held, a.r_wb, a.t_us, t_us, &(-G * up));
                 let dt = (t_us - a.t_us) as f64 * 1e-6;
                 self.steps.push_back(Step {
@@ -142,8 +139,7 @@ impl ImuScale {
                     self.start = Some((first.x, first.lever));
                 }
                 // The next step starts from the gyro's rotation, pulled toward the map's.
-                let pull = (r_end.inverse() * r_map).scaled_axis();
-                r_next = r_end * Rotation3::new(pull * ROTATION_BLEND);
+                r_next = pull_toward(r_end, &r_map, ROTATION_BLEND);
             }
             _ => {
                 self.steps.clear();
@@ -215,6 +211,32 @@ impl ImuScale {
         let rel = var.sqrt() / lambda;
         Some((1.0 / lambda, rel))
     }
+}
+
+/// Whether a step from `from_us` to `to_us` can be integrated: time moves on, some sample
+/// (or the one held from before) covers it, and every reading is a number.
+pub(crate) fn integrable(
+    imu: &[ImuSample],
+    held: Option<ImuSample>,
+    from_us: u64,
+    to_us: u64,
+) -> bool {
+    to_us > from_us
+        && (held.is_some() || !imu.is_empty())
+        && imu
+            .iter()
+            .all(|s| s.accel.iter().chain(&s.gyro).all(|v| v.is_finite()))
+}
+
+/// The gyro's rotation `r_end` pulled the fraction `blend` of the way toward the map's
+/// `r_map`: the gyro is smooth from frame to frame, the map's rotation does not drift.
+pub(crate) fn pull_toward(
+    r_end: Rotation3<f64>,
+    r_map: &Rotation3<f64>,
+    blend: f64,
+) -> Rotation3<f64> {
+    let pull = (r_end.inverse() * r_map).scaled_axis();
+    r_end * Rotation3::new(pull * blend)
 }
 
 /// World-frame velocity change and displacement from rest over (`from_us`, `to_us`]: each

@@ -666,23 +666,19 @@ impl Vo {
         }
         let body = info.is_some().then(|| self.body_parts(&self.pose));
         let up = self.up_world();
-        self.imu_scale.observe(
-            f.t_us,
-            f.imu,
-            held_before,
-            body.map(|b| (b.r_wb, b.cam, b.lever)),
-            &up,
-        );
-        let full = self.deg(self.cfg.keyframe_parallax_deg);
+        let pose = body.map(|b| (b.r_wb, b.cam, b.lever));
+        self.imu_scale
+            .observe(f.t_us, f.imu, held_before, pose, &up);
         self.scale_filter.observe(&FrameMotion {
             t_us: f.t_us,
             imu: f.imu,
             held: held_before,
-            pose: body.map(|b| (b.r_wb, b.cam, b.lever)),
+            pose,
             measured: self.held_since_us.is_none(),
             up,
             depth: self.median_depth,
-            keyframe: kf_parallax.map_or(if keyframe { 1.0 } else { 0.0 }, |p| (p / full).min(1.0)),
+            // A keyframe made while the map is held counts whole.
+            keyframe: kf_parallax.map_or(f64::from(u8::from(keyframe)), |p| self.keyframe_share(p)),
         });
         if let Some(body) = body {
             self.update_scale(kf_parallax, body, &up);
@@ -1489,8 +1485,7 @@ impl Vo {
         if let Some(p) = kf_parallax
             && self.scale_fit.is_some()
         {
-            let full = self.deg(self.cfg.keyframe_parallax_deg);
-            self.keyframes_since_fit += (p / full).min(1.0);
+            self.keyframes_since_fit += self.keyframe_share(p);
         }
         let current = self
             .scale_fit
@@ -1539,6 +1534,13 @@ impl Vo {
                 self.placed_in_map = false;
             }
         }
+    }
+
+    /// A keyframe's parallax `p` against the keyframe threshold, at most one: a view too poor
+    /// in corners to hold `max_features` makes a keyframe at every frame, and each adds
+    /// little new map.
+    fn keyframe_share(&self, p: f64) -> f64 {
+        (p / self.deg(self.cfg.keyframe_parallax_deg)).min(1.0)
     }
 
     /// The scale the output is placed with and its relative 1σ: the filter's once it has
@@ -1683,12 +1685,8 @@ impl Vo {
                             drift * drift + scale_doubt * scale_doubt + turn_var + self.carried_var;
                         c[(k + 3, k + 3)] += self.rot_var;
                     }
-                    let from_filter = self.scale_filter.output_variance();
-                    for r in 0..3 {
-                        for k in 0..3 {
-                            c[(r, k)] += from_filter[(r, k)];
-                        }
-                    }
+                    let pos = c.fixed_view::<3, 3>(0, 0) + self.scale_filter.output_variance();
+                    c.fixed_view_mut::<3, 3>(0, 0).copy_from(&pos);
                     let vcov = match dt {
                         Some(dt) if dt > 0.0 && velocity_ok => local_pos * (2.0 / (dt * dt)),
                         _ => Matrix3::identity() * LOST_POS_VAR,

@@ -16,7 +16,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 
-use crate::imu_scale::{G, integrate_step};
+use crate::imu_scale::{G, integrable, integrate_step, pull_toward};
 use crate::pipeline::ImuSample;
 
 type State = SVector<f64, 7>;
@@ -225,10 +225,6 @@ impl ScaleFilter {
     /// One frame: predict with the IMU since the last frame, then correct with the map's
     /// camera displacement where both frames were placed by the map.
     pub fn observe(&mut self, f: &FrameMotion) {
-        let usable = f
-            .imu
-            .iter()
-            .all(|s| s.accel.iter().chain(&s.gyro).all(|v| v.is_finite()));
         let Some((r_wb, cam, lever)) = f.pose else {
             // No rotation to put the accelerometer in the world with: start the step afresh.
             self.last = None;
@@ -247,7 +243,7 @@ impl ScaleFilter {
         }
         let Some(last) = self
             .last
-            .filter(|l| usable && f.t_us > l.t_us && (f.held.is_some() || !f.imu.is_empty()))
+            .filter(|l| integrable(f.imu, f.held, l.t_us, f.t_us))
         else {
             self.last = Some(Last {
                 t_us: f.t_us,
@@ -259,10 +255,9 @@ impl ScaleFilter {
         let dt = (f.t_us - last.t_us) as f64 * 1e-6;
         let (dv, dp, r_end) =
             integrate_step(f.imu, f.held, last.r_wb, last.t_us, f.t_us, &(-G * f.up));
-        let pull = (r_end.inverse() * r_map).scaled_axis();
         self.last = Some(Last {
             t_us: f.t_us,
-            r_wb: r_end * Rotation3::new(pull * ROTATION_BLEND),
+            r_wb: pull_toward(r_end, &r_map, ROTATION_BLEND),
             cam: here,
         });
         if !self.started {
