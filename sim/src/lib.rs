@@ -11,6 +11,7 @@ pub mod camera;
 pub mod flight_path;
 pub mod frames;
 pub mod physics;
+pub mod ray_cast;
 pub mod render;
 pub mod sensors;
 pub mod sitl_json;
