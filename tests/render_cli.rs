@@ -56,6 +56,57 @@ fn a_sequence_is_written_in_the_euroc_layout() {
     );
     let csv = std::fs::read_to_string(mav.join("cam0/data.csv")).unwrap();
     assert_eq!(csv.lines().count(), 6);
+
+    // The IMU at 200 Hz over the frames (2 s to 2.133 s), the body climbing: the
+    // accelerometer reads about g up, the gyro about nothing.
+    let imu = std::fs::read_to_string(mav.join("imu0/data.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = imu
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 27);
+    assert_eq!(rows[0][0], 2e9);
+    for r in &rows {
+        assert!(
+            (r[6] - 9.81).abs() < 1.5 && r[1..4].iter().all(|w| w.abs() < 0.05),
+            "{r:?}"
+        );
+    }
+    // The rangefinder, at its own rate, reads the body's height over the floor (the ground
+    // truth's camera sits at the body's height), within its noise.
+    let range = std::fs::read_to_string(mav.join("range0/data.csv")).unwrap();
+    let ranges: Vec<Vec<f64>> = range
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert!(ranges.len() >= 2, "{range}");
+    let height = |ns: f64| {
+        let r = rows_at(&gt, ns);
+        r[3]
+    };
+    for r in &ranges {
+        assert!(
+            (r[1] - height(r[0])).abs() < 0.05,
+            "{r:?} against {}",
+            height(r[0])
+        );
+    }
+}
+
+/// The ground-truth row (camera pose) at or just before `ns`.
+fn rows_at(gt: &str, ns: f64) -> Vec<f64> {
+    gt.lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.parse::<f64>().unwrap())
+                .collect::<Vec<_>>()
+        })
+        .take_while(|r| r[0] <= ns + 1.0)
+        .last()
+        .expect("a ground-truth row at the reading's time")
 }
 
 #[test]

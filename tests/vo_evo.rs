@@ -59,6 +59,8 @@ fn ate_and_rpe_agree_with_evo_within_a_millimetre() {
         seed: 0,
         max_frames: None,
         frontend: Default::default(),
+        imu: false,
+        rangefinder: false,
         calib: None,
     })
     .unwrap();

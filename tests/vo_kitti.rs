@@ -29,6 +29,8 @@ fn vo_on_kitti_snippet_writes_outputs_and_meets_the_sim3_ate_bound() {
         seed: 0,
         max_frames: None,
         frontend: Default::default(),
+        imu: false,
+        rangefinder: false,
         calib: None,
     };
     let run = evaluate(&args).unwrap();
@@ -98,6 +100,8 @@ fn vo_rejects_a_directory_that_is_no_sequence() {
         seed: 0,
         max_frames: None,
         frontend: Default::default(),
+        imu: false,
+        rangefinder: false,
         calib: None,
     };
     let e = format!("{:#}", evaluate(&args).unwrap_err());
@@ -130,6 +134,8 @@ fn vo_on_a_video_of_the_snippet_matches_the_image_directory() {
         seed: 0,
         max_frames: None,
         frontend: Default::default(),
+        imu: false,
+        rangefinder: false,
         calib: None,
     };
     let e = format!("{:#}", evaluate(&base).unwrap_err());

@@ -49,6 +49,8 @@ fn args(dir: &Path, out: &Path) -> VoArgs {
         seed: 0,
         max_frames: None,
         frontend: Default::default(),
+        imu: false,
+        rangefinder: false,
         calib: None,
     }
 }

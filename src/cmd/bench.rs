@@ -58,6 +58,8 @@ fn vo_pair(seq: &Path, work: &Path) -> Result<Value> {
             seed: 0,
             max_frames: None,
             frontend,
+            imu: false,
+            rangefinder: false,
         })
     };
     let ours = ours_with(FrontendArg::Klt, "ours")?;

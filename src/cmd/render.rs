@@ -9,7 +9,15 @@
 //! DIR/mav0/cam0/sensor.yaml              intrinsics, radial-tangential distortion, T_BS
 //! DIR/mav0/state_groundtruth_estimate0/data.csv
 //!                                        camera poses (world ENU ← camera) and velocities
+//! DIR/mav0/imu0/data.csv                 200 Hz gyro and accelerometer of the level body
+//!                                        flying the path (body FLU), with the scene's noise
+//! DIR/mav0/range0/data.csv               the downward rangefinder's readings (scenes with
+//!                                        one): #timestamp [ns],range [m], at its own rate
 //! ```
+//!
+//! The IMU and rangefinder go through the scene's own sensor models (noise, rates, range
+//! limits, bias and dropout faults), seeded as the closed loop seeds them, so `vobench vo
+//! --imu --rangefinder` runs the VO on the sensors it flies with.
 //!
 //! Unlike the EuRoC dataset, the ground truth here is the pose of the camera itself (what a
 //! VO estimates), not of the body; `T_BS` in `sensor.yaml` still gives body ← camera.
@@ -279,12 +287,122 @@ fn write_euroc(
     bar.finish_and_clear();
     write_file(&cam_dir.join("data.csv"), &frames_csv)?;
     write_file(&gt_dir.join("data.csv"), &gt_csv)?;
+    let last_us = frame_time_us(args.start, scene.camera.rate, n.saturating_sub(1));
+    write_sensors(
+        &args.out.join("mav0"),
+        scene,
+        world,
+        path,
+        (frame_time_us(args.start, scene.camera.rate, 0), last_us),
+    )?;
     let secs = started.elapsed().as_secs_f64();
     eprintln!(
         "render: {n} frames in {secs:.1} s ({:.1} ms/frame incl. PNG) → {}",
         secs * 1e3 / n.max(1) as f64,
         args.out.join("mav0").display()
     );
+    Ok(())
+}
+
+/// EuRoC's imu0 at 200 Hz over [`from_us`, `to_us`], and the rangefinder's readings
+/// (`range0`, where the scene has one): what the body's sensors read flying the kinematic path
+/// (level, turning only about up). The rangefinder's truth is the world's solids cast along
+/// the body's down axis, as MuJoCo casts it in the loop.
+fn write_sensors(
+    mav0: &Path,
+    scene: &scenes::Scenario,
+    world: &World,
+    path: &FlightPath,
+    (from_us, to_us): (u64, u64),
+) -> anyhow::Result<()> {
+    const PERIOD_US: u64 = 5_000;
+    let mut imu = sim::sensors::Imu::new(&scene.imu, &scene.faults, scene.seed);
+    let mut rangefinder = scene
+        .rangefinder
+        .as_ref()
+        .map(|r| sim::sensors::Rangefinder::new(r, &scene.faults, scene.seed));
+    let g = sim::physics::mjcf::GRAVITY;
+    let mut imu_csv = String::from(
+        "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],\
+         a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n",
+    );
+    let mut range_csv = String::from("#timestamp [ns],range [m]\n");
+    let mut last_range_us = None;
+    let mut prev: Option<u64> = None;
+    let mut t_us = from_us;
+    while t_us <= to_us {
+        let t = t_us as f64 * 1e-6;
+        let st = path.state(t);
+        // World acceleration from the path's velocity, central difference over 1 ms.
+        let h = 1e-3;
+        let (a, b) = (
+            path.state(t + h).velocity,
+            path.state((t - h).max(0.0)).velocity,
+        );
+        let dt = t + h - (t - h).max(0.0);
+        let acc = nalgebra::Vector3::new(a[0] - b[0], a[1] - b[1], a[2] - b[2]) / dt;
+        let r = st.pose().rotation;
+        let f = r.inverse() * (acc + nalgebra::Vector3::new(0.0, 0.0, g));
+        let w = nalgebra::Vector3::new(0.0, 0.0, st.yaw_rate);
+        let step = prev.map_or(0.0, |p| (t_us - p) as f64 * 1e-6);
+        let s = imu.sample(t_us, step, w, f);
+        writeln!(
+            imu_csv,
+            "{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9}",
+            t_us * 1000,
+            s.gyro.x,
+            s.gyro.y,
+            s.gyro.z,
+            s.accel.x,
+            s.accel.y,
+            s.accel.z
+        )
+        .expect("string write");
+        if let Some(rf) = rangefinder.as_mut() {
+            let down = r * -nalgebra::Vector3::z();
+            let truth = world.ray_cast(nalgebra::Point3::from(st.position), down, 100.0);
+            if let Some(reading) = rf.sample(t_us, truth)
+                && last_range_us != Some(reading.t_us)
+            {
+                last_range_us = Some(reading.t_us);
+                writeln!(range_csv, "{},{:.6}", reading.t_us * 1000, reading.metres)
+                    .expect("string write");
+            }
+        }
+        prev = Some(t_us);
+        t_us += PERIOD_US;
+    }
+    let imu_dir = mav0.join("imu0");
+    std::fs::create_dir_all(&imu_dir).with_context(|| format!("creating {}", imu_dir.display()))?;
+    write_file(&imu_dir.join("data.csv"), &imu_csv)?;
+    write_file(
+        &imu_dir.join("sensor.yaml"),
+        &format!(
+            "sensor_type: imu\ncomment: vobench simulated IMU of the level body (FLU)\n\
+             T_BS:\n  cols: 4\n  rows: 4\n  data: [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, \
+             0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]\n\
+             rate_hz: 200\ngyroscope_noise_density: {}\ngyroscope_random_walk: {}\n\
+             accelerometer_noise_density: {}\naccelerometer_random_walk: {}\n",
+            scene.imu.gyro_noise_density,
+            scene.imu.gyro_bias_walk,
+            scene.imu.accel_noise_density,
+            scene.imu.accel_bias_walk
+        ),
+    )?;
+    if let Some(cfg) = &scene.rangefinder {
+        let dir = mav0.join("range0");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        write_file(&dir.join("data.csv"), &range_csv)?;
+        write_file(
+            &dir.join("sensor.yaml"),
+            &format!(
+                "sensor_type: rangefinder\ncomment: vobench simulated downward rangefinder \
+                 along the body's -z from its origin\nrate_hz: {}\nmin_range: {}\n\
+                 max_range: {}\nnoise_sigma: {}\n",
+                cfg.rate, cfg.min_range, cfg.max_range, cfg.noise
+            ),
+        )?;
+    }
     Ok(())
 }
 

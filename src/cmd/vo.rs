@@ -37,6 +37,16 @@ pub struct VoArgs {
     /// The VO's feature frontend.
     #[arg(long, value_enum, default_value_t = FrontendArg::Klt)]
     pub frontend: FrontendArg,
+    /// Give the VO the sequence's IMU (EuRoC `imu0/`, as `vobench render` writes it): the
+    /// gyro aids tracking and the accelerometer gives the metric scale, so poses are claimed
+    /// only in metres, once the scale is known.
+    #[arg(long)]
+    pub imu: bool,
+    /// Give the VO the sequence's downward rangefinder (`range0/`, as `vobench render` writes
+    /// it for scenes with one): its distance to the floor gives the metric scale, so poses
+    /// are claimed only in metres, once the scale is known.
+    #[arg(long)]
+    pub rangefinder: bool,
 }
 
 /// `--frontend`: the VO's feature frontend (`vo::Frontend`, which knows no clap).
@@ -118,7 +128,7 @@ pub fn evaluate(args: &VoArgs) -> Result<VoRun> {
 /// [`evaluate`], recording each frame, the VO's answer and the trajectories to `rec`.
 pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>) -> Result<VoRun> {
     enum Source {
-        Dir(dataset::Sequence),
+        Dir(Box<dataset::Sequence>),
         Video(dataset::video::VideoFrames),
     }
     let (mut source, camera, body_from_camera, layout) = if args.sequence.is_file() {
@@ -139,11 +149,30 @@ pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>
     } else {
         let seq = dataset::open(&args.sequence)?;
         let (c, b, l) = (seq.camera, seq.body_from_camera, seq.layout.name());
-        (Source::Dir(seq), c, b, l)
+        (Source::Dir(Box::new(seq)), c, b, l)
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let imu: Vec<vo::ImuSample> = match (&source, args.imu) {
+        (Source::Dir(seq), true) if !seq.imu.is_empty() => seq.imu.clone(),
+        (_, true) => bail!(
+            "--imu: {} has no IMU (EuRoC's mav0/imu0/data.csv)",
+            args.sequence.display()
+        ),
+        (_, false) => Vec::new(),
+    };
+    let range: Vec<vo::RangeReading> = match (&source, args.rangefinder) {
+        (Source::Dir(seq), true) if !seq.range.is_empty() => seq.range.clone(),
+        (_, true) => bail!(
+            "--rangefinder: {} has no rangefinder readings (mav0/range0/data.csv, which \
+             `vobench render` writes for a scene with a [rangefinder])",
+            args.sequence.display()
+        ),
+        (_, false) => Vec::new(),
+    };
+    let (mut imu_at, mut range_at) = (0usize, 0usize);
     let mut cfg = VoConfig::new(camera);
+    cfg.require_metric_scale = args.imu || args.rangefinder;
     cfg.body_from_camera = body_from_camera;
     cfg.seed = args.seed;
     cfg.frontend = args.frontend.into();
@@ -204,13 +233,23 @@ pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>
             }
         };
         let view = ImageView::new(&buf, camera.width, camera.height, camera.width)?;
+        // The IMU samples up to this frame's capture, not yet given.
+        let from = imu_at;
+        while imu_at < imu.len() && imu[imu_at].t_us <= t_us {
+            imu_at += 1;
+        }
+        // The rangefinder's latest reading by this frame's capture (the VO takes it only if
+        // it is newer than the previous frame's).
+        while range_at < range.len() && range[range_at].t_us <= t_us {
+            range_at += 1;
+        }
         let t0 = Instant::now();
         let e = vo
             .process(&FrameInput {
                 t_us,
                 image: view,
-                range: None,
-                imu: &[],
+                range: range_at.checked_sub(1).map(|i| range[i]),
+                imu: &imu[from..imu_at],
             })
             .with_context(|| format!("VO failed on {what}"))?;
         ms.push(t0.elapsed().as_secs_f64() * 1e3);

@@ -142,13 +142,114 @@ pub fn open(dir: &Path) -> Result<Sequence> {
             *p *= t_cb;
         }
     }
+    let imu_path = r.join("imu0/data.csv");
+    let imu = if imu_path.is_file() {
+        read_imu(&imu_path)?
+    } else {
+        Vec::new()
+    };
+    let range_path = r.join("range0/data.csv");
+    let range = if range_path.is_file() {
+        read_range(&range_path)?
+    } else {
+        Vec::new()
+    };
     Ok(Sequence {
+        imu,
+        range,
         layout: Layout::Euroc,
         camera,
         body_from_camera,
         frames,
         groundtruth,
     })
+}
+
+/// EuRoC's `imu0/data.csv`: `timestamp [ns], w x y z [rad/s], a x y z [m/s²]`, body frame.
+fn read_imu(path: &Path) -> Result<Vec<vo::ImuSample>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut out: Vec<vo::ImuSample> = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let v = numbers(line, path, n)?;
+        if v.len() != 7 {
+            bail!(
+                "{}:{}: expected 7 columns (timestamp [ns], gyro x y z, accel x y z), got {}",
+                path.display(),
+                n + 1,
+                v.len()
+            );
+        }
+        let t_us = (v[0] / 1000.0).round() as u64;
+        if out.last().is_some_and(|p| p.t_us >= t_us) {
+            bail!("{}:{}: timestamps must increase", path.display(), n + 1);
+        }
+        out.push(vo::ImuSample {
+            t_us,
+            gyro: [v[1], v[2], v[3]],
+            accel: [v[4], v[5], v[6]],
+        });
+    }
+    Ok(out)
+}
+
+/// `range0/data.csv` as `vobench render` writes it: `timestamp [ns], range [m]`, one row
+/// per reading the downward rangefinder took (none while it reads nothing).
+fn read_range(path: &Path) -> Result<Vec<vo::RangeReading>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut out: Vec<vo::RangeReading> = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let v = numbers(line, path, n)?;
+        let [ns, metres] = v[..] else {
+            bail!(
+                "{}:{}: expected 2 columns (timestamp [ns], range [m]), got {}",
+                path.display(),
+                n + 1,
+                v.len()
+            );
+        };
+        if !(metres.is_finite() && metres > 0.0) {
+            bail!(
+                "{}:{}: range {metres} m is not a positive distance",
+                path.display(),
+                n + 1
+            );
+        }
+        let t_us = (ns / 1000.0).round() as u64;
+        if out.last().is_some_and(|p| p.t_us >= t_us) {
+            bail!("{}:{}: timestamps must increase", path.display(), n + 1);
+        }
+        out.push(vo::RangeReading {
+            t_us,
+            metres: metres as f32,
+        });
+    }
+    Ok(out)
+}
+
+/// The comma-separated numbers of line `n` (0-based) of `path`.
+fn numbers(line: &str, path: &Path, n: usize) -> Result<Vec<f64>> {
+    line.split(',')
+        .map(|s| {
+            s.trim().parse::<f64>().with_context(|| {
+                format!(
+                    "{}:{}: `{}` is not a number",
+                    path.display(),
+                    n + 1,
+                    s.trim()
+                )
+            })
+        })
+        .collect()
 }
 
 fn read_gt(path: &Path) -> Result<Trajectory> {

@@ -83,6 +83,8 @@ pub fn open(dir: &Path) -> Result<Sequence> {
         None
     };
     Ok(Sequence {
+        imu: Vec::new(),
+        range: Vec::new(),
         layout: Layout::Kitti,
         camera,
         body_from_camera: Isometry3::identity(),

@@ -46,6 +46,11 @@ pub struct Sequence {
     pub frames: Vec<Frame>,
     /// Ground-truth body poses (timestamps in seconds), if the sequence has them.
     pub groundtruth: Option<Trajectory>,
+    /// The body's IMU (EuRoC `imu0`: body = IMU frame), time-ordered; empty without one.
+    pub imu: Vec<vo::ImuSample>,
+    /// The downward rangefinder's readings (`range0`, as `vobench render` writes it),
+    /// time-ordered; empty without one.
+    pub range: Vec<vo::RangeReading>,
 }
 
 /// Which layout `dir` has, by its marker files.

@@ -47,6 +47,8 @@ pub fn open(dir: &Path) -> Result<Sequence> {
         None
     };
     Ok(Sequence {
+        imu: Vec::new(),
+        range: Vec::new(),
         layout: Layout::Tum,
         camera,
         body_from_camera: Isometry3::identity(),

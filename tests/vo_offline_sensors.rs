@@ -1,0 +1,74 @@
+//! A rendered sequence carries the scene's IMU and rangefinder (`vobench render`), and
+//! `vobench vo --imu --rangefinder` flies the VO on them offline as the closed loop does: in
+//! metres, where without them the scale is unknown.
+
+use std::path::PathBuf;
+
+use vobench::cmd::render::{RenderArgs, run as render};
+use vobench::cmd::vo::{VoArgs, evaluate};
+
+fn vo_args(seq: &std::path::Path, out: PathBuf, sensors: bool) -> VoArgs {
+    VoArgs {
+        sequence: seq.to_path_buf(),
+        groundtruth: None,
+        out,
+        seed: 0,
+        max_frames: None,
+        frontend: Default::default(),
+        imu: sensors,
+        rangefinder: sensors,
+        calib: None,
+    }
+}
+
+#[test]
+fn a_rendered_take_off_is_placed_in_metres_with_its_imu_and_rangefinder() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    // office_hover's take-off: 4 s, climbing to 1.2 m.
+    render(&RenderArgs {
+        scene: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml"),
+        out: seq.clone(),
+        frames: Some(120),
+        at: None,
+        start: 0.0,
+        quiet: true,
+    })
+    .unwrap();
+
+    let with = evaluate(&vo_args(&seq, dir.path().join("with"), true)).unwrap();
+    let vo = &with.metrics["vo"];
+    assert_eq!(vo["scale"], "metric", "{vo}");
+    // Not aligned in scale: the metres are the VO's own. Measured 0.009 m over the 1.2 m
+    // climb (and 0.30 m without the sensors, whose unit is the first map's depth).
+    let ate = vo["ate_rmse_m"].as_f64().unwrap();
+    assert!(ate < 0.05, "SE(3) ATE {ate} m with the IMU and rangefinder");
+
+    let without = evaluate(&vo_args(&seq, dir.path().join("without"), false)).unwrap();
+    assert_eq!(without.metrics["vo"]["scale"], "unknown");
+    let ate0 = without.metrics["vo"]["ate_rmse_m"].as_f64().unwrap();
+    assert!(
+        ate0 > 4.0 * ate,
+        "without a scale source {ate0} m, with {ate} m"
+    );
+}
+
+#[test]
+fn asking_for_sensors_a_sequence_lacks_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    render(&RenderArgs {
+        scene: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml"),
+        out: seq.clone(),
+        frames: Some(3),
+        at: None,
+        start: 2.0,
+        quiet: true,
+    })
+    .unwrap();
+    std::fs::remove_dir_all(seq.join("mav0/range0")).unwrap();
+    let mut args = vo_args(&seq, dir.path().join("out"), false);
+    args.rangefinder = true;
+    let e = format!("{:#}", evaluate(&args).unwrap_err());
+    assert!(e.contains("--rangefinder") && e.contains("range0"), "{e}");
+}
