@@ -71,4 +71,16 @@ fn asking_for_sensors_a_sequence_lacks_is_a_clear_error() {
     args.rangefinder = true;
     let e = format!("{:#}", evaluate(&args).unwrap_err());
     assert!(e.contains("--rangefinder") && e.contains("range0"), "{e}");
+    // A garbled reading names its file and line, and what a row holds.
+    std::fs::create_dir_all(seq.join("mav0/range0")).unwrap();
+    std::fs::write(
+        seq.join("mav0/range0/data.csv"),
+        "#timestamp [ns],range [m]\n2000000000,1.2\n2050000000\n",
+    )
+    .unwrap();
+    let e = format!("{:#}", evaluate(&args).unwrap_err());
+    assert!(
+        e.contains("range0/data.csv:3") && e.contains("timestamp [ns], range [m]"),
+        "{e}"
+    );
 }

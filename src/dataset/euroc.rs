@@ -167,71 +167,59 @@ pub fn open(dir: &Path) -> Result<Sequence> {
 
 /// EuRoC's `imu0/data.csv`: `timestamp [ns], w x y z [rad/s], a x y z [m/s²]`, body frame.
 fn read_imu(path: &Path) -> Result<Vec<vo::ImuSample>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut out: Vec<vo::ImuSample> = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let v = numbers(line, path, n)?;
-        if v.len() != 7 {
-            bail!(
-                "{}:{}: expected 7 columns (timestamp [ns], gyro x y z, accel x y z), got {}",
-                path.display(),
-                n + 1,
-                v.len()
-            );
-        }
-        let t_us = (v[0] / 1000.0).round() as u64;
-        if out.last().is_some_and(|p| p.t_us >= t_us) {
-            bail!("{}:{}: timestamps must increase", path.display(), n + 1);
-        }
-        out.push(vo::ImuSample {
+    let what = "timestamp [ns], gyro x y z, accel x y z";
+    sensor_rows(path, 7, what, |t_us, v, _| {
+        Ok(vo::ImuSample {
             t_us,
             gyro: [v[1], v[2], v[3]],
             accel: [v[4], v[5], v[6]],
-        });
-    }
-    Ok(out)
+        })
+    })
 }
 
 /// `range0/data.csv` as `vobench render` writes it: `timestamp [ns], range [m]`, one row
 /// per reading the downward rangefinder took (none while it reads nothing).
 fn read_range(path: &Path) -> Result<Vec<vo::RangeReading>> {
+    sensor_rows(path, 2, "timestamp [ns], range [m]", |t_us, v, at| {
+        let metres = v[1];
+        if !(metres.is_finite() && metres > 0.0) {
+            bail!("{at}: range {metres} m is not a positive distance");
+        }
+        Ok(vo::RangeReading {
+            t_us,
+            metres: metres as f32,
+        })
+    })
+}
+
+/// The rows of a sensor's `data.csv` (`#` comments skipped): `cols` numbers each, the first a
+/// timestamp in ns that must increase; `row` makes a sample from (µs, the numbers, "file:line").
+fn sensor_rows<T>(
+    path: &Path,
+    cols: usize,
+    what: &str,
+    mut row: impl FnMut(u64, &[f64], &str) -> Result<T>,
+) -> Result<Vec<T>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut out: Vec<vo::RangeReading> = Vec::new();
+    let mut out = Vec::new();
+    let mut last_us = None;
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
+        let at = format!("{}:{}", path.display(), n + 1);
         let v = numbers(line, path, n)?;
-        let [ns, metres] = v[..] else {
-            bail!(
-                "{}:{}: expected 2 columns (timestamp [ns], range [m]), got {}",
-                path.display(),
-                n + 1,
-                v.len()
-            );
-        };
-        if !(metres.is_finite() && metres > 0.0) {
-            bail!(
-                "{}:{}: range {metres} m is not a positive distance",
-                path.display(),
-                n + 1
-            );
+        if v.len() != cols {
+            bail!("{at}: expected {cols} columns ({what}), got {}", v.len());
         }
-        let t_us = (ns / 1000.0).round() as u64;
-        if out.last().is_some_and(|p| p.t_us >= t_us) {
-            bail!("{}:{}: timestamps must increase", path.display(), n + 1);
+        let t_us = (v[0] / 1000.0).round() as u64;
+        if last_us.is_some_and(|p| p >= t_us) {
+            bail!("{at}: timestamps must increase");
         }
-        out.push(vo::RangeReading {
-            t_us,
-            metres: metres as f32,
-        });
+        last_us = Some(t_us);
+        out.push(row(t_us, &v, &at)?);
     }
     Ok(out)
 }
