@@ -38,7 +38,8 @@ pub struct RenderArgs {
     /// Output folder (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Write a sequence of N frames at the camera's rate, in the EuRoC layout.
+    /// Write a sequence of N frames at the camera's rate, in the EuRoC layout, with the body's
+    /// IMU (imu0) and the scene's rangefinder (range0) along the same path.
     #[arg(long, conflicts_with = "at")]
     pub frames: Option<u32>,
     /// Write one frame at this sim time, s, as a PNG.
