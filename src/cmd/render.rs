@@ -361,7 +361,9 @@ fn write_sensors(
         .expect("string write");
         if let Some(rf) = rangefinder.as_mut() {
             let down = r * -nalgebra::Vector3::z();
-            let truth = world.ray_cast(nalgebra::Point3::from(st.position), down, 100.0);
+            // No cut-off, as MuJoCo's ray has none: the sensor's model applies its limits.
+            let at = nalgebra::Point3::from(st.position);
+            let truth = world.ray_cast(at, down, f64::INFINITY);
             if let Some(reading) = rf.sample(t_us, truth)
                 && last_range_us != Some(reading.t_us)
             {

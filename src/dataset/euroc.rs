@@ -249,19 +249,7 @@ fn read_gt(path: &Path) -> Result<Trajectory> {
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let v: Vec<f64> = line
-            .split(',')
-            .map(|s| {
-                s.trim().parse::<f64>().with_context(|| {
-                    format!(
-                        "{}:{}: `{}` is not a number",
-                        path.display(),
-                        n + 1,
-                        s.trim()
-                    )
-                })
-            })
-            .collect::<Result<_>>()?;
+        let v = numbers(line, path, n)?;
         if v.len() < 8 {
             bail!(
                 "{}:{}: expected at least 8 columns (t, p xyz, q wxyz)",
