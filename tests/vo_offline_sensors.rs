@@ -83,4 +83,15 @@ fn asking_for_sensors_a_sequence_lacks_is_a_clear_error() {
         e.contains("range0/data.csv:3") && e.contains("timestamp [ns], range [m]"),
         "{e}"
     );
+    // A negative time is refused, not wrapped to 0.
+    std::fs::write(
+        seq.join("mav0/range0/data.csv"),
+        "#timestamp [ns],range [m]\n-5000000,1.2\n",
+    )
+    .unwrap();
+    let e = format!("{:#}", evaluate(&args).unwrap_err());
+    assert!(
+        e.contains("range0/data.csv:2") && e.contains("not a time"),
+        "{e}"
+    );
 }

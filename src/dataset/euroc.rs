@@ -214,6 +214,9 @@ fn sensor_rows<T>(
         if v.len() != cols {
             bail!("{at}: expected {cols} columns ({what}), got {}", v.len());
         }
+        if !(v[0].is_finite() && v[0] >= 0.0) {
+            bail!("{at}: timestamp {} ns is not a time (≥ 0)", v[0]);
+        }
         let t_us = (v[0] / 1000.0).round() as u64;
         if last_us.is_some_and(|p| p >= t_us) {
             bail!("{at}: timestamps must increase");
