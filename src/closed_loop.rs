@@ -743,9 +743,6 @@ impl CameraInLoop {
         if let Some(p) = scene.vo.triangulation_parallax {
             cfg.triangulation_parallax_deg = p as f64;
         }
-        if let Some(k) = scene.vo.turn_baseline {
-            cfg.turn_baseline_factor = k as f64;
-        }
         if let Some(k) = scene.vo.local_ba_keyframes {
             cfg.local_ba_keyframes = k as usize;
         }

@@ -61,7 +61,6 @@ fn ate_and_rpe_agree_with_evo_within_a_millimetre() {
         frontend: Default::default(),
         imu: false,
         rangefinder: false,
-        turn_baseline: None,
         calib: None,
     })
     .unwrap();

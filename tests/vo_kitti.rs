@@ -31,7 +31,6 @@ fn vo_on_kitti_snippet_writes_outputs_and_meets_the_sim3_ate_bound() {
         frontend: Default::default(),
         imu: false,
         rangefinder: false,
-        turn_baseline: None,
         calib: None,
     };
     let run = evaluate(&args).unwrap();
@@ -103,34 +102,11 @@ fn vo_rejects_a_directory_that_is_no_sequence() {
         frontend: Default::default(),
         imu: false,
         rangefinder: false,
-        turn_baseline: None,
         calib: None,
     };
     let e = format!("{:#}", evaluate(&args).unwrap_err());
     assert!(
         e.contains("not a known sequence layout") && e.contains("KITTI"),
-        "{e}"
-    );
-}
-
-#[test]
-fn vo_rejects_a_turn_baseline_below_one() {
-    let d = tempfile::tempdir().unwrap();
-    let args = VoArgs {
-        sequence: kitti_dir(),
-        groundtruth: None,
-        out: d.path().join("out"),
-        seed: 0,
-        max_frames: Some(3),
-        frontend: Default::default(),
-        imu: false,
-        rangefinder: false,
-        turn_baseline: Some(0.5),
-        calib: None,
-    };
-    let e = format!("{:#}", evaluate(&args).unwrap_err());
-    assert!(
-        e.contains("--turn-baseline must be within 1..=10, got 0.5"),
         "{e}"
     );
 }
@@ -160,7 +136,6 @@ fn vo_on_a_video_of_the_snippet_matches_the_image_directory() {
         frontend: Default::default(),
         imu: false,
         rangefinder: false,
-        turn_baseline: None,
         calib: None,
     };
     let e = format!("{:#}", evaluate(&base).unwrap_err());

@@ -51,7 +51,6 @@ fn args(dir: &Path, out: &Path) -> VoArgs {
         frontend: Default::default(),
         imu: false,
         rangefinder: false,
-        turn_baseline: None,
         calib: None,
     }
 }

@@ -17,7 +17,6 @@ fn vo_args(seq: &std::path::Path, out: PathBuf, sensors: bool) -> VoArgs {
         frontend: Default::default(),
         imu: sensors,
         rangefinder: sensors,
-        turn_baseline: None,
         calib: None,
     }
 }

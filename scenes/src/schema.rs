@@ -559,12 +559,6 @@ pub struct VoSettings {
     /// low gate keeps are biased near, and a young map's scale then moves.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub triangulation_parallax: Option<f32>,
-    /// A point whose two views differ by more than 5° of rotation is triangulated only over
-    /// this many times the least baseline (left out: the VO's default, 1, no such gate). Higher
-    /// keeps a turn on the spot from rescaling the map, at the risk of starving it of points
-    /// in the turn; sweep it.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub turn_baseline: Option<f32>,
     /// Keyframes in the local bundle adjustment's window (left out: the VO's default, 5; 0
     /// turns it off). More hold a map's scale longer at more cost per keyframe.
     #[serde(default, skip_serializing_if = "Option::is_none")]

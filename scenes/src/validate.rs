@@ -438,9 +438,6 @@ fn sensors(c: &mut Checker) {
             10.0,
         );
     }
-    if let Some(k) = vo.turn_baseline {
-        c.in_range(root().key("vo").key("turn_baseline"), k as f64, 1.0, 10.0);
-    }
     if let Some(k) = vo.local_ba_keyframes
         && k != 0
         && !(3..=20).contains(&k)

@@ -178,16 +178,6 @@ fn triangulation_parallax_out_of_range() {
 }
 
 #[test]
-fn turn_baseline_below_one() {
-    expect(
-        "rate = 30.0\n[[mission]]",
-        "rate = 30.0\n[vo]\nturn_baseline = 0.5\n[[mission]]",
-        "vo.turn_baseline",
-        "1..=10",
-    );
-}
-
-#[test]
 fn negative_waypoint_miss() {
     expect(
         "duration = 20.0\n",

@@ -60,7 +60,6 @@ fn vo_pair(seq: &Path, work: &Path) -> Result<Value> {
             frontend,
             imu: false,
             rangefinder: false,
-            turn_baseline: None,
         })
     };
     let ours = ours_with(FrontendArg::Klt, "ours")?;

@@ -47,11 +47,6 @@ pub struct VoArgs {
     /// are claimed only in metres, once the scale is known.
     #[arg(long)]
     pub rangefinder: bool,
-    /// A point seen across more than 5° of turn is triangulated only over this many times the
-    /// least baseline (1..=10; left out: the VO's default, 1, no such gate). See the README's
-    /// office_tour figures for what 3 does offline and in the loop.
-    #[arg(long)]
-    pub turn_baseline: Option<f64>,
 }
 
 /// `--frontend`: the VO's feature frontend (`vo::Frontend`, which knows no clap).
@@ -181,12 +176,6 @@ pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>
     cfg.body_from_camera = body_from_camera;
     cfg.seed = args.seed;
     cfg.frontend = args.frontend.into();
-    if let Some(k) = args.turn_baseline {
-        if !(1.0..=10.0).contains(&k) {
-            bail!("--turn-baseline must be within 1..=10, got {k}");
-        }
-        cfg.turn_baseline_factor = k;
-    }
     // Keep about one feature per 1000 px² and 200–400 features in all.
     let area = (camera.width * camera.height) as f64;
     cfg.max_features = ((area / 1000.0) as usize).clamp(200, 400);

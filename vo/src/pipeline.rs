@@ -64,18 +64,6 @@ pub struct VoConfig {
     /// `office_tour` then strikes at 1 of its 3 CI seeds, and the real KITTI drive's Sim(3) ATE
     /// goes 0.119 → 0.221 m. The scene key `[vo] triangulation_parallax` sets it per scene.
     pub triangulation_parallax_deg: f64,
-    /// A point whose two views differ by more than 5° of rotation is triangulated only over
-    /// this many times the least baseline (1: no such gate). Turning on the spot the camera
-    /// moves only the few centimetres its mount swings, and the map places that swing a
-    /// centimetre or two off: points triangulated on it carry the error as a new scale. A
-    /// trade-off, measured (2026-12-21): at 3, `office_tour` rendered and run offline with the
-    /// loop's sensors drifts 0.57 / 0.32 / 0.45 % at VO seeds 0–2 instead of 4.2 / 0.64 / 0.44 %
-    /// (one corner grew the map ×2.7), KITTI is unchanged; but in the loop a corner flown by
-    /// the flight controller then starves the map of points, it is held through the turn, and
-    /// `office_tour` misses its last waypoints at 2 of seeds 2–7 (none at 1). Held through a
-    /// turn the gate is lifted: the lever's arc is then the only baseline there is. The scene
-    /// key `[vo] turn_baseline` sets it per scene.
-    pub turn_baseline_factor: f64,
     /// Rotation-compensated median parallax since the last keyframe that makes a new one.
     pub keyframe_parallax_deg: f64,
     /// Fewer PnP inliers than this and the pose is not claimed.
@@ -124,7 +112,6 @@ impl VoConfig {
             pixel_sigma_px: 0.7,
             init_parallax_deg: 1.0,
             triangulation_parallax_deg: 0.5,
-            turn_baseline_factor: 1.0,
             keyframe_parallax_deg: 2.0,
             min_inliers: 20,
             min_spread_cells: 4,
@@ -168,9 +155,6 @@ impl VoConfig {
         ];
         if pos.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return bad("thresholds, sigma and parallax angles must be finite and > 0");
-        }
-        if !(1.0..=10.0).contains(&self.turn_baseline_factor) {
-            return bad("turn_baseline_factor must be within 1..=10");
         }
         if self.min_inliers < 6 {
             return bad("min_inliers must be at least 6");
@@ -331,10 +315,6 @@ const REPLACE_FRAMES: usize = HEIGHT_WINDOW;
 /// Least relative doubt of a scale from the floor points under the camera.
 const FLOOR_SCALE_MIN_REL: f64 = 0.1;
 const LOST_ROT_VAR: f64 = 1.0;
-/// Rotation between a point's two views beyond which [`VoConfig::turn_baseline_factor`]
-/// applies (5°; gating from 2° instead doubled KITTI's Sim(3) ATE, 0.079 → 0.167 m at 3×:
-/// a car's curves are turns too).
-const TURN_GATE_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
 /// Longest a map is held through a turn without a pose from it, µs.
 const HOLD_MAX_US: u64 = 3_000_000;
 /// How fast a hovering body may drift while the map is held through a turn, m/s (the claimed
@@ -1321,13 +1301,6 @@ impl Vo {
         let cur = self.pose;
         let c_cur = cur.center();
         let min_baseline = self.median_depth * min_par.tan();
-        // Held through a turn the lever's arc is the only baseline there is (see
-        // [`Self::hold_through_turn`]): without points from it a turn on the spot loses the map.
-        let turn_baseline = if self.held_since_us.is_some() {
-            min_baseline
-        } else {
-            min_baseline * self.cfg.turn_baseline_factor
-        };
         for t in &mut self.tracks {
             if t.landmark.is_some() {
                 continue;
@@ -1339,13 +1312,7 @@ impl Vo {
             // Gate on the baseline the views span against the map's depth, not on each point's
             // measured parallax: keeping only points whose noise made them look near enough
             // would bias the map near and shrink its scale at every rotation-heavy stretch.
-            let turned = Rotation3::from_matrix_unchecked(cur.r * a.r.transpose()).angle();
-            let need = if turned > TURN_GATE_RAD {
-                turn_baseline
-            } else {
-                min_baseline
-            };
-            if (c_cur - a.center()).norm() < need {
+            if (c_cur - a.center()).norm() < min_baseline {
                 continue;
             }
             let Some(p) = triangulate(&a.r, &a.t, &cur.r, &cur.t, &xa, &t.x) else {

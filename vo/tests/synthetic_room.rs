@@ -283,15 +283,6 @@ fn bad_input_is_an_error_not_a_panic() {
     let mut bad = camera();
     bad.fx = -1.0;
     assert!(Vo::new(VoConfig::new(bad)).is_err());
-    for k in [0.5, f64::NAN, 11.0] {
-        let mut cfg = VoConfig::new(camera());
-        cfg.turn_baseline_factor = k;
-        let e = Vo::new(cfg)
-            .err()
-            .map(|e| e.to_string())
-            .unwrap_or_default();
-        assert!(e.contains("turn_baseline_factor"), "{k}: {e:?}");
-    }
 }
 /// Shape and scale consistency of a scale-free run: Sim(3) ATE (measured 1.0 cm over 1.3 m)
 /// and map-scale drift between the first and last 20 tracked frames (measured 14 %: without
@@ -411,22 +402,11 @@ fn a_creeping_camera_is_not_claimed_still_after_its_features_are_reborn() {
 /// Turning on the spot the map's points leave the view and no new ones can be made without a
 /// baseline. The VO holds the map (body held, camera turned by the gyro and swung on its
 /// mount) instead of dropping a map whose scale it knows: it keeps claiming, with a doubt
-/// that covers the body's true position, and never re-initialises — also with the turn gate
-/// (`turn_baseline_factor` 3), which keeps the turn's first points out of the map.
+/// that covers the body's true position, and never re-initialises.
 #[test]
 fn a_long_turn_on_the_spot_holds_the_map_and_keeps_claiming() {
-    for factor in [1.0, 3.0] {
-        long_turn_on_the_spot(factor);
-    }
-}
-
-fn long_turn_on_the_spot(turn_baseline_factor: f64) {
     let mount = Isometry3::translation(0.05, 0.0, 0.0);
-    let mut cfg = VoConfig::new(camera());
-    cfg.rangefinder_dir_body = Vector3::new(0.0, 1.0, 0.0);
-    cfg.body_from_camera = mount;
-    cfg.turn_baseline_factor = turn_baseline_factor;
-    let mut vo = Vo::new(cfg).unwrap();
+    let mut vo = mounted_vo(mount);
     let frame = |vo: &mut Vo, i: usize, body: &Isometry3<f64>, imu: &[vo::ImuSample]| {
         vo.process(&FrameInput {
             t_us: i as u64 * 33_333,
@@ -462,7 +442,7 @@ fn long_turn_on_the_spot(turn_baseline_factor: f64) {
         let e = frame(&mut vo, 69 + k, &body, &imu);
         assert!(
             e.quality > 0,
-            "turn baseline ×{turn_baseline_factor}: frame {k} of the turn claims nothing: {:?}",
+            "frame {k} of the turn claims nothing: {:?}",
             e.state
         );
         held += usize::from(e.state == TrackingState::RotationOnly);
@@ -481,6 +461,6 @@ fn long_turn_on_the_spot(turn_baseline_factor: f64) {
     );
     assert!(
         worst < 3.0,
-        "turn baseline ×{turn_baseline_factor}: the claim strayed {worst}σ from the body's true position"
+        "the claim strayed {worst}σ from the body's true position"
     );
 }
