@@ -5,10 +5,14 @@
 //! take-off). Every move is a minimum-jerk (quintic) profile from rest to rest, the smooth
 //! path a well-tuned position controller flies; moves are scaled so their peak speed is the
 //! commanded one. A step with `at` starts at that time, from wherever the drone then is
-//! (cutting a move short); otherwise it starts when the previous one ends. The body stays
-//! level: attitude changes of a real multirotor are left to the physics.
+//! (cutting a move short); otherwise it starts when the previous one ends. The body tilts as a
+//! multirotor must to fly that path: its thrust axis (body z) along the acceleration plus
+//! gravity, so its accelerometer reads thrust alone and its gyro the pitch and roll, and the
+//! camera pitches with it (office_tour offline with the loop's sensors, VO seeds 0 / 1 / 2:
+//! drift 4.2 / 0.64 / 0.44 % on a level body, 1.5 / 1.7 / 3.4 % tilted). How fast it can tilt is
+//! left to the physics.
 
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use scenes::{MissionStep, Scenario};
 
 /// Peak climb speed of a take-off, m/s.
@@ -29,12 +33,20 @@ pub struct BodyState {
     pub velocity: [f64; 3],
     /// Yaw rate, rad/s.
     pub yaw_rate: f64,
+    /// ENU acceleration, m/s².
+    pub accel: [f64; 3],
 }
 
 impl BodyState {
-    /// World ← body transform (level body).
+    /// World ← body transform: the heading's level body, tilted so its z is along the
+    /// acceleration plus gravity (the thrust a multirotor needs for it).
     pub fn pose(&self) -> Isometry3<f64> {
-        crate::camera::level_body(self.position, self.yaw)
+        let level = crate::camera::level_body(self.position, self.yaw);
+        let thrust =
+            Vector3::from(self.accel) + Vector3::new(0.0, 0.0, crate::physics::mjcf::GRAVITY);
+        let tilt = UnitQuaternion::rotation_between(&Vector3::z(), &thrust)
+            .unwrap_or_else(UnitQuaternion::identity);
+        Isometry3::from_parts(level.translation, tilt * level.rotation)
     }
 }
 
@@ -49,13 +61,14 @@ struct Segment {
 
 impl Segment {
     fn sample(&self, t: f64) -> BodyState {
-        let (s, ds) = if self.duration <= 0.0 {
-            (1.0, 0.0)
+        let (s, ds, dds) = if self.duration <= 0.0 {
+            (1.0, 0.0, 0.0)
         } else {
             let tau = ((t - self.t0) / self.duration).clamp(0.0, 1.0);
             let s = tau.powi(3) * (10.0 - 15.0 * tau + 6.0 * tau * tau);
             let ds = 30.0 * tau * tau * (1.0 - tau).powi(2) / self.duration;
-            (s, ds)
+            let dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / self.duration.powi(2);
+            (s, ds, dds)
         };
         let lerp = |a: f64, b: f64| a + (b - a) * s;
         let p = self.from.position;
@@ -65,6 +78,11 @@ impl Segment {
             yaw: lerp(self.from.yaw, self.to_yaw),
             velocity: [(q[0] - p[0]) * ds, (q[1] - p[1]) * ds, (q[2] - p[2]) * ds],
             yaw_rate: (self.to_yaw - self.from.yaw) * ds,
+            accel: [
+                (q[0] - p[0]) * dds,
+                (q[1] - p[1]) * dds,
+                (q[2] - p[2]) * dds,
+            ],
         }
     }
     fn end(&self) -> f64 {
@@ -87,6 +105,7 @@ impl FlightPath {
             yaw: 0.0,
             velocity: [0.0; 3],
             yaw_rate: 0.0,
+            accel: [0.0; 3],
         };
         let mut path = FlightPath {
             segments: Vec::new(),
@@ -101,6 +120,7 @@ impl FlightPath {
             let from = BodyState {
                 velocity: [0.0; 3],
                 yaw_rate: 0.0,
+                accel: [0.0; 3],
                 ..from
             };
             let p = from.position;
@@ -155,8 +175,21 @@ impl FlightPath {
         if t >= seg.end() {
             st.velocity = [0.0; 3];
             st.yaw_rate = 0.0;
+            st.accel = [0.0; 3];
         }
         st
+    }
+
+    /// The body's angular velocity at `t` (world, rad/s): the rate of its tilted attitude,
+    /// over ±1 ms.
+    pub fn angular_velocity(&self, t: f64) -> Vector3<f64> {
+        let h = 1e-3;
+        let (t0, t1) = ((t - h).max(0.0), t + h);
+        let (r0, r1) = (
+            self.state(t0).pose().rotation,
+            self.state(t1).pose().rotation,
+        );
+        (r1 * r0.inverse()).scaled_axis() / (t1 - t0)
     }
 
     /// Sim time at which the last step ends, s.
@@ -247,6 +280,47 @@ ceiling = "m"
             "{}",
             s.yaw
         );
+    }
+
+    #[test]
+    fn the_body_tilts_into_its_acceleration_and_the_accelerations_integrate_to_the_path() {
+        let p = FlightPath::from_scenario(&scene(
+            "[[mission]]\naction = \"takeoff\"\naltitude = 1.0\n\
+             [[mission]]\naction = \"goto\"\nposition = [3.0, 0.0, 1.0]\nspeed = 1.0\n",
+        ));
+        // The goto east: find its strongest acceleration, then the body's z there.
+        let (mut t_max, mut a_max) = (0.0, 0.0f64);
+        let mut t = 0.0;
+        while t < p.end_time() {
+            let a = p.state(t).accel[0];
+            if a > a_max {
+                (t_max, a_max) = (t, a);
+            }
+            t += 0.01;
+        }
+        assert!(a_max > 0.3, "{a_max}");
+        let st = p.state(t_max);
+        let z = st.pose().rotation * Vector3::z();
+        let want = (a_max / crate::physics::mjcf::GRAVITY).atan();
+        assert!(
+            (z.x.atan2(z.z) - want).abs() < 1e-6,
+            "tilt {} want {want}",
+            z.x.atan2(z.z)
+        );
+        assert!(z.y.abs() < 1e-9, "{z:?}");
+        // At rest (hovering at the end) the body is level.
+        let z_end = p.state(p.end_time() + 1.0).pose().rotation * Vector3::z();
+        assert!((z_end - Vector3::z()).norm() < 1e-12, "{z_end:?}");
+        // The acceleration is the velocity's rate (central difference, 1 ms).
+        let h = 1e-3;
+        let dv = (p.state(t_max + h).velocity[0] - p.state(t_max - h).velocity[0]) / (2.0 * h);
+        assert!(
+            (dv - a_max).abs() < 1e-4 * a_max.max(1.0),
+            "{dv} vs {a_max}"
+        );
+        // Tilting forward then back: the pitch rate shows in the angular velocity (about y).
+        let w = p.angular_velocity(t_max - 0.5);
+        assert!(w.y.abs() > 1e-3 && w.x.abs() < 1e-9, "{w:?}");
     }
 
     #[test]

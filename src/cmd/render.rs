@@ -9,7 +9,7 @@
 //! DIR/mav0/cam0/sensor.yaml              intrinsics, radial-tangential distortion, T_BS
 //! DIR/mav0/state_groundtruth_estimate0/data.csv
 //!                                        camera poses (world ENU ← camera) and velocities
-//! DIR/mav0/imu0/data.csv                 200 Hz gyro and accelerometer of the level body
+//! DIR/mav0/imu0/data.csv                 200 Hz gyro and accelerometer of the body (tilting as it accelerates)
 //!                                        flying the path (body FLU), with the scene's noise
 //! DIR/mav0/range0/data.csv               the downward rangefinder's readings (scenes with
 //!                                        one): #timestamp [ns],range [m], at its own rate
@@ -270,13 +270,10 @@ fn write_euroc(
         let cam = r.camera().world_from_camera(&st.pose());
         let p = cam.translation.vector;
         let q = cam.rotation.coords; // x, y, z, w
-        // Velocity of the optical centre: body velocity plus yaw rate × lever arm.
+        // Velocity of the optical centre: body velocity plus the body's rotation × lever arm.
         let lever = cam.translation.vector - st.pose().translation.vector;
-        let v = [
-            st.velocity[0] - st.yaw_rate * lever.y,
-            st.velocity[1] + st.yaw_rate * lever.x,
-            st.velocity[2],
-        ];
+        let v = nalgebra::Vector3::from(st.velocity)
+            + path.angular_velocity(t_us as f64 * 1e-6).cross(&lever);
         writeln!(
             gt_csv,
             "{ns},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},0,0,0,0,0,0",
@@ -307,7 +304,7 @@ fn write_euroc(
 
 /// EuRoC's imu0 at 200 Hz over [`from_us`, `to_us`], and the rangefinder's readings
 /// (`range0`, where the scene has one): what the body's sensors read flying the kinematic path
-/// (level, turning only about up). The rangefinder's truth is the world's solids cast along
+/// (tilting with its acceleration, see `sim::flight_path`). The rangefinder's truth is the world's solids cast along
 /// the body's down axis, as MuJoCo casts it in the loop.
 fn write_sensors(
     mav0: &Path,
@@ -334,17 +331,12 @@ fn write_sensors(
     while t_us <= to_us {
         let t = t_us as f64 * 1e-6;
         let st = path.state(t);
-        // World acceleration from the path's velocity, central difference over 1 ms.
-        let h = 1e-3;
-        let (a, b) = (
-            path.state(t + h).velocity,
-            path.state((t - h).max(0.0)).velocity,
-        );
-        let dt = t + h - (t - h).max(0.0);
-        let acc = nalgebra::Vector3::new(a[0] - b[0], a[1] - b[1], a[2] - b[2]) / dt;
+        // Thrust alone (the body's z along acceleration plus gravity), and the rates of the
+        // tilted attitude, in the body.
         let r = st.pose().rotation;
-        let f = r.inverse() * (acc + nalgebra::Vector3::new(0.0, 0.0, g));
-        let w = nalgebra::Vector3::new(0.0, 0.0, st.yaw_rate);
+        let f =
+            r.inverse() * (nalgebra::Vector3::from(st.accel) + nalgebra::Vector3::new(0.0, 0.0, g));
+        let w = r.inverse() * path.angular_velocity(t);
         let step = prev.map_or(0.0, |p| (t_us - p) as f64 * 1e-6);
         let s = imu.sample(t_us, step, w, f);
         writeln!(
@@ -381,7 +373,7 @@ fn write_sensors(
     write_file(
         &imu_dir.join("sensor.yaml"),
         &format!(
-            "sensor_type: imu\ncomment: vobench simulated IMU of the level body (FLU)\n\
+            "sensor_type: imu\ncomment: vobench simulated IMU of the body on the kinematic path (FLU)\n\
              T_BS:\n  cols: 4\n  rows: 4\n  data: [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, \
              0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]\n\
              rate_hz: 200\ngyroscope_noise_density: {}\ngyroscope_random_walk: {}\n\
