@@ -31,8 +31,6 @@ pub struct BodyState {
     pub yaw: f64,
     /// ENU velocity, m/s.
     pub velocity: [f64; 3],
-    /// Yaw rate, rad/s.
-    pub yaw_rate: f64,
     /// ENU acceleration, m/s².
     pub accel: [f64; 3],
 }
@@ -42,11 +40,15 @@ impl BodyState {
     /// acceleration plus gravity (the thrust a multirotor needs for it).
     pub fn pose(&self) -> Isometry3<f64> {
         let level = crate::camera::level_body(self.position, self.yaw);
-        let thrust =
-            Vector3::from(self.accel) + Vector3::new(0.0, 0.0, crate::physics::mjcf::GRAVITY);
-        let tilt = UnitQuaternion::rotation_between(&Vector3::z(), &thrust)
+        let tilt = UnitQuaternion::rotation_between(&Vector3::z(), &self.specific_force())
             .unwrap_or_else(UnitQuaternion::identity);
         Isometry3::from_parts(level.translation, tilt * level.rotation)
+    }
+
+    /// What the thrust must give per kilogram (world, m/s²): the acceleration plus gravity,
+    /// which is also what an accelerometer on the body reads.
+    pub fn specific_force(&self) -> Vector3<f64> {
+        Vector3::from(self.accel) + Vector3::new(0.0, 0.0, crate::physics::mjcf::GRAVITY)
     }
 }
 
@@ -77,7 +79,6 @@ impl Segment {
             position: [lerp(p[0], q[0]), lerp(p[1], q[1]), lerp(p[2], q[2])],
             yaw: lerp(self.from.yaw, self.to_yaw),
             velocity: [(q[0] - p[0]) * ds, (q[1] - p[1]) * ds, (q[2] - p[2]) * ds],
-            yaw_rate: (self.to_yaw - self.from.yaw) * ds,
             accel: [
                 (q[0] - p[0]) * dds,
                 (q[1] - p[1]) * dds,
@@ -104,7 +105,6 @@ impl FlightPath {
             position: [0.0; 3],
             yaw: 0.0,
             velocity: [0.0; 3],
-            yaw_rate: 0.0,
             accel: [0.0; 3],
         };
         let mut path = FlightPath {
@@ -119,7 +119,6 @@ impl FlightPath {
             let from = path.state(t0);
             let from = BodyState {
                 velocity: [0.0; 3],
-                yaw_rate: 0.0,
                 accel: [0.0; 3],
                 ..from
             };
@@ -174,7 +173,6 @@ impl FlightPath {
         let mut st = seg.sample(t);
         if t >= seg.end() {
             st.velocity = [0.0; 3];
-            st.yaw_rate = 0.0;
             st.accel = [0.0; 3];
         }
         st

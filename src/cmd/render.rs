@@ -9,8 +9,9 @@
 //! DIR/mav0/cam0/sensor.yaml              intrinsics, radial-tangential distortion, T_BS
 //! DIR/mav0/state_groundtruth_estimate0/data.csv
 //!                                        camera poses (world ENU ← camera) and velocities
-//! DIR/mav0/imu0/data.csv                 200 Hz gyro and accelerometer of the body (tilting as it accelerates)
-//!                                        flying the path (body FLU), with the scene's noise
+//! DIR/mav0/imu0/data.csv                 200 Hz gyro and accelerometer of the body flying
+//!                                        the path, tilting as it accelerates (body FLU),
+//!                                        with the scene's noise
 //! DIR/mav0/range0/data.csv               the downward rangefinder's readings (scenes with
 //!                                        one): #timestamp [ns],range [m], at its own rate
 //! ```
@@ -304,8 +305,8 @@ fn write_euroc(
 
 /// EuRoC's imu0 at 200 Hz over [`from_us`, `to_us`], and the rangefinder's readings
 /// (`range0`, where the scene has one): what the body's sensors read flying the kinematic path
-/// (tilting with its acceleration, see `sim::flight_path`). The rangefinder's truth is the world's solids cast along
-/// the body's down axis, as MuJoCo casts it in the loop.
+/// (tilting with its acceleration, see `sim::flight_path`). The rangefinder's truth is the
+/// world's solids cast along the body's down axis, as MuJoCo casts it in the loop.
 fn write_sensors(
     mav0: &Path,
     scene: &scenes::Scenario,
@@ -319,7 +320,6 @@ fn write_sensors(
         .rangefinder
         .as_ref()
         .map(|r| sim::sensors::Rangefinder::new(r, &scene.faults, scene.seed));
-    let g = sim::physics::mjcf::GRAVITY;
     let mut imu_csv = String::from(
         "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],\
          a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n",
@@ -334,8 +334,7 @@ fn write_sensors(
         // Thrust alone (the body's z along acceleration plus gravity), and the rates of the
         // tilted attitude, in the body.
         let r = st.pose().rotation;
-        let f =
-            r.inverse() * (nalgebra::Vector3::from(st.accel) + nalgebra::Vector3::new(0.0, 0.0, g));
+        let f = r.inverse() * st.specific_force();
         let w = r.inverse() * path.angular_velocity(t);
         let step = prev.map_or(0.0, |p| (t_us - p) as f64 * 1e-6);
         let s = imu.sample(t_us, step, w, f);
