@@ -25,7 +25,7 @@ use crate::orb::{Descriptor, OrbParams, TrackQuery};
 use crate::pnp::{PoseCw, RotationPrior, pnp_ransac_with_prior};
 use crate::pyramid::Pyramid;
 use crate::ransac::{RelativePose, essential_ransac, rotation_ransac, translation_ransac};
-use crate::scale::{HeightScale, ScaleEstimator, scale_sample};
+use crate::scale::{FitSource, HeightScale, ScaleEstimator, most_certain_fit, scale_sample};
 use crate::scale_filter::{FrameMotion, ScaleFilter};
 use crate::triangulate::{parallax, reprojection_error2, triangulate};
 use crate::window::KeyframeWindow;
@@ -1496,24 +1496,23 @@ impl Vo {
             .scale
             .estimate(3)
             .map(|(m, spread)| (m, (2.0 * spread).max(FLOOR_SCALE_MIN_REL)));
-        let window = self.imu_scale.confirmed();
+        // The window fit only starts the filter; the filter then learns from every frame.
+        let window = self
+            .imu_scale
+            .confirmed()
+            .filter(|_| !self.scale_filter.started());
         let kept = self.scale_filter.estimate();
         let in_use = self.scale_fit.map(|(m, _)| (m, current));
-        let best = [
-            (from_height, false),
-            (from_floor, false),
-            (window.filter(|_| !self.scale_filter.started()), false),
-            (kept, true),
-        ]
-        .into_iter()
-        .filter_map(|(fit, filtered)| fit.map(|f| (f, filtered)))
-        .filter(|((m, rel), _)| m.is_finite() && *m > 0.0 && rel.is_finite())
-        // The filter follows the map through its changes (it gates each frame itself); a
-        // fit from a window is checked against the scale in use.
-        .filter(|(fit, filtered)| {
-            *filtered || in_use.is_none_or(|cur| crate::scale::agrees(*fit, cur))
-        })
-        .min_by(|a, b| a.0.1.total_cmp(&b.0.1));
+        let best = most_certain_fit(
+            &[
+                (from_height, FitSource::Height),
+                (from_floor, FitSource::Floor),
+                (window, FitSource::Window),
+                (kept, FitSource::Filter),
+            ],
+            in_use,
+        )
+        .map(|(f, source)| (f, source == FitSource::Filter));
         if let Some(((m, rel), filtered)) = best
             && rel < current
         {

@@ -158,6 +158,43 @@ pub fn agrees(fit: (f64, f64), in_use: (f64, f64)) -> bool {
     (fit.0 / in_use.0).ln().abs() <= SCALE_JUMP_SIGMAS * sigma
 }
 
+/// Where a scale fit comes from, which decides whether it must [`agree`](agrees) with the
+/// scale in use before it may replace it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FitSource {
+    /// The rangefinder's height against the map's vertical ([`HeightScale`]). Exempt: it is
+    /// metres against the map's own units now, its σ grows with the line's residuals, and a
+    /// step in the floor clears its window. When it disagrees with a more confident filter,
+    /// the filter is the wrong one: on office_tour's landing the filter jumped +20 % as the
+    /// descent began (the map read the first 0.2 m of it at 16 m per unit against the 11.7 it
+    /// had along the leg) and, claiming 2.6–5 %, refused the height fits of 11–12 m per unit
+    /// (±2 %) through the whole descent: the drone was placed 0.15–0.19 m below the floor.
+    Height,
+    /// Floor points under the camera against the range ([`scale_sample`]).
+    Floor,
+    /// The accelerometer window fit ([`crate::imu_scale`]).
+    Window,
+    /// The scale filter, which follows the map through its changes and gates each frame
+    /// itself ([`crate::scale_filter`]). Exempt.
+    Filter,
+}
+
+/// The most certain usable fit (metres per unit, relative 1σ) and where it came from: finite
+/// and positive, and, unless its source is exempt, [`agrees`] with the scale `in_use`.
+pub fn most_certain_fit(
+    fits: &[(Option<(f64, f64)>, FitSource)],
+    in_use: Option<(f64, f64)>,
+) -> Option<((f64, f64), FitSource)> {
+    fits.iter()
+        .filter_map(|&(fit, source)| fit.map(|f| (f, source)))
+        .filter(|((m, rel), _)| m.is_finite() && *m > 0.0 && rel.is_finite())
+        .filter(|(fit, source)| {
+            matches!(source, FitSource::Height | FitSource::Filter)
+                || in_use.is_none_or(|cur| agrees(*fit, cur))
+        })
+        .min_by(|a, b| a.0.1.total_cmp(&b.0.1))
+}
+
 /// A change of height between two consecutive pairs beyond this is a step in the floor, m
 /// (a drone climbing at 2 m/s moves 7 cm between two frames at 30 per second).
 pub const FLOOR_STEP_M: f64 = 0.15;
@@ -262,6 +299,43 @@ impl HeightScale {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_confident_height_fit_overrules_the_scale_in_use_and_a_floor_fit_does_not() {
+        // The scale in use says 13.9 m per unit (±2.6 %); the rangefinder's climb says 11.0
+        // (±2 %), 7 σ away, as on office_tour's landing. The height fit wins.
+        let in_use = Some((13.9, 0.026));
+        let fits = [
+            (Some((11.0, 0.02)), FitSource::Height),
+            (Some((13.9, 0.026)), FitSource::Filter),
+        ];
+        let (fit, source) = most_certain_fit(&fits, in_use).unwrap();
+        assert_eq!((fit, source), ((11.0, 0.02), FitSource::Height));
+        // The same disagreement from floor points or the accelerometer window is a broken
+        // fit: the filter stays.
+        for source in [FitSource::Floor, FitSource::Window] {
+            let fits = [
+                (Some((11.0, 0.02)), source),
+                (Some((13.9, 0.026)), FitSource::Filter),
+            ];
+            assert_eq!(
+                most_certain_fit(&fits, in_use).unwrap().1,
+                FitSource::Filter
+            );
+        }
+        // Agreeing within 4 σ, the more certain one wins whatever its source.
+        let fits = [
+            (Some((13.5, 0.02)), FitSource::Floor),
+            (Some((13.9, 0.026)), FitSource::Filter),
+        ];
+        assert_eq!(most_certain_fit(&fits, in_use).unwrap().1, FitSource::Floor);
+        // Unusable fits are skipped; nothing usable gives nothing.
+        let fits = [
+            (Some((f64::NAN, 0.01)), FitSource::Height),
+            (None, FitSource::Filter),
+        ];
+        assert_eq!(most_certain_fit(&fits, in_use), None);
+    }
 
     #[test]
     fn floor_plane_gives_the_scale() {
