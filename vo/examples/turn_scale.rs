@@ -4,7 +4,8 @@
 //! half second of motion; a map that keeps its scale prints the same figure before and after.
 //!
 //! `cargo run --release -p vo --example turn_scale [LEVER_M] [TRIANGULATION_PARALLAX_DEG]
-//! [TURN_DEG]` (defaults 0.08 m, the VO's default and 90°; 0° hovers instead of turning). With a perfect gyro and accelerometer at 400 Hz.
+//! [TURN_DEG]` (defaults 0.08 m, the VO's default and 90°; 0° hovers instead of turning).
+//! With a perfect gyro and accelerometer at 400 Hz.
 //! 2026-12-13: 0.253 before the turn, 0.297 after (+18 %); lever 0.2 m: 0.202 (−20 %): the
 //! fault behind office_tour's legs reading 16–22 % short after a corner, in seconds instead of
 //! a closed-loop flight. Since the keyframe window keeps the map's scale through its
