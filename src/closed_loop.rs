@@ -67,6 +67,9 @@ pub struct LoopOptions {
     pub cancel: Option<Arc<AtomicBool>>,
     /// Record each frame and its VO estimate for the Rerun viewer (`None`: no work at all).
     pub rerun: Option<crate::rerun_log::Recorder>,
+    /// Write the frames, IMU, rangefinder and the camera's true poses the VO flew on as a
+    /// EuRoC sequence here, for `vobench vo` to replay.
+    pub record_sequence: Option<std::path::PathBuf>,
 }
 
 impl LoopOptions {
@@ -79,6 +82,7 @@ impl LoopOptions {
             progress: None,
             cancel: None,
             rerun: None,
+            record_sequence: None,
         }
     }
 
@@ -297,7 +301,7 @@ fn fly_inner(
     // The renderer first: its set-up takes seconds on a loaded machine, and the flight
     // controller gives up on physics that does not answer for FC_TIMEOUT once it runs.
     let mut camera = match opts.nav {
-        NavSource::Vo => Some(CameraInLoop::new(scene, opts.seed, opts.rerun.as_ref())?),
+        NavSource::Vo => Some(CameraInLoop::new(scene, opts, opts.rerun.as_ref())?),
         NavSource::Truth => None,
     };
     if let Some(c) = &camera {
@@ -451,7 +455,10 @@ fn fly_inner(
                         .use_rangefinder
                         .then_some(step.readings.range)
                         .flatten();
-                    cam.begin(scene, t_us, &world_from_body, range, pose)?;
+                    // The optical centre's velocity: the body's plus its turn × the lever.
+                    let lever = cam.model.body_from_camera.translation.vector;
+                    let velocity = s.velocity + s.attitude * s.angular_velocity.cross(&lever);
+                    cam.begin(scene, t_us, &world_from_body, range, pose, velocity)?;
                 }
             }
         }
@@ -567,6 +574,11 @@ fn fly_inner(
     {
         offer.take(done, rec, &mut pending);
     }
+    if let Some(dir) = camera.as_mut().and_then(|c| c.sequence.as_mut()) {
+        let mav0 = dir.finish()?;
+        rec.events
+            .push((last_t, format!("sequence recorded in {}", mav0.display())));
+    }
     match fc.take().expect("started") {
         Fc::Standin(h) => {
             let report = h.join().map_err(|e| anyhow!("{e}"))?;
@@ -676,6 +688,40 @@ struct CameraInLoop {
     recent: PoseHistory,
     in_flight: Option<InFlight>,
     rerun: Option<crate::rerun_log::FrameLog>,
+    sequence: Option<SequenceOut>,
+}
+
+/// The flight being written as a EuRoC sequence (`--record-sequence`); a run that fails
+/// part-way still writes what it flew (on drop).
+struct SequenceOut {
+    writer: Option<crate::dataset::euroc_writer::EurocWriter>,
+    imu: scenes::Imu,
+    rangefinder: Option<scenes::Rangefinder>,
+}
+
+impl SequenceOut {
+    /// Writes the CSV files; returns the `mav0` folder (once; later calls do nothing).
+    fn finish(&mut self) -> Result<std::path::PathBuf> {
+        let w = self
+            .writer
+            .take()
+            .ok_or_else(|| anyhow!("the sequence was already written"))?;
+        w.finish(
+            &self.imu,
+            "vobench simulated IMU of the body flying in the closed loop (FLU)",
+            self.rangefinder.as_ref(),
+        )
+    }
+}
+
+impl Drop for SequenceOut {
+    fn drop(&mut self) {
+        if self.writer.is_some()
+            && let Err(e) = self.finish()
+        {
+            eprintln!("--record-sequence: {e:#}");
+        }
+    }
 }
 
 /// The body's world poses at the last physics steps, by sim time.
@@ -708,6 +754,31 @@ impl PoseHistory {
     }
 }
 
+/// The scene's `[vo]` settings on a VO configuration: what the loop flies with, and what
+/// `vobench vo` replays a recorded flight with.
+pub fn apply_vo_settings(cfg: &mut vo::VoConfig, s: &scenes::VoSettings) {
+    cfg.max_features = s.max_features as usize;
+    cfg.frontend = vo_frontend(s.frontend);
+    if let Some(p) = s.triangulation_parallax {
+        cfg.triangulation_parallax_deg = p as f64;
+    }
+    if let Some(k) = s.local_ba_keyframes {
+        cfg.local_ba_keyframes = k as usize;
+    }
+}
+
+/// What `--record-sequence` writes beside `mav0/` as `vo.toml`: the VO's settings and seed
+/// in the flight, so `vobench vo` replays it with the same VO.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReplaySettings {
+    pub seed: u64,
+    pub vo: scenes::VoSettings,
+}
+
+/// The replay settings' file name, in the sequence's folder.
+pub const REPLAY_SETTINGS: &str = "vo.toml";
+
 /// The scene's `vo.frontend` as the VO crate names it.
 pub fn vo_frontend(f: scenes::Frontend) -> vo::Frontend {
     match f {
@@ -722,9 +793,10 @@ const BLUR_HISTORY_US: u64 = 200_000;
 impl CameraInLoop {
     fn new(
         scene: &Scenario,
-        seed: u64,
+        opts: &LoopOptions,
         rerun: Option<&crate::rerun_log::Recorder>,
     ) -> Result<CameraInLoop> {
+        let seed = opts.seed;
         let world = sim::world::World::from_scenario(scene);
         let gpu = std::sync::Arc::new(sim::render::Gpu::new().map_err(|e| anyhow!("{e}"))?);
         let adapter = gpu.adapter_info();
@@ -738,20 +810,51 @@ impl CameraInLoop {
         let model = sim::camera::CameraModel::from_scene(&scene.camera);
         let mut cfg = vo::VoConfig::new(crate::faults::told_camera(&model, &scene.faults, 0.0));
         cfg.body_from_camera = model.body_from_camera;
-        cfg.max_features = scene.vo.max_features as usize;
-        cfg.frontend = vo_frontend(scene.vo.frontend);
-        if let Some(p) = scene.vo.triangulation_parallax {
-            cfg.triangulation_parallax_deg = p as f64;
-        }
-        if let Some(k) = scene.vo.local_ba_keyframes {
-            cfg.local_ba_keyframes = k as usize;
-        }
+        apply_vo_settings(&mut cfg, &scene.vo);
         // With a rangefinder, claim only metric positions (the flight controller flies on them).
         cfg.require_metric_scale = scene.rangefinder.is_some() && scene.vo.use_rangefinder;
         cfg.seed = seed;
         let vo = vo::Vo::new(cfg).map_err(|e| anyhow!("VO configuration: {e}"))?;
         let rerun = rerun
             .map(|r| crate::rerun_log::FrameLog::new(r, crate::rerun_log::TRUTH, &(&model).into()))
+            .transpose()?;
+        let sequence = opts
+            .record_sequence
+            .as_ref()
+            .map(|dir| -> Result<SequenceOut> {
+                let sheet = crate::dataset::euroc_writer::CameraSheet {
+                    source: &format!("vobench run of {} (seed {seed})", scene.name),
+                    rate_hz: scene.camera.rate,
+                    // What the VO is told at the start (a miscalibration included).
+                    intrinsics: vo.config().camera,
+                    body_from_camera: model.body_from_camera,
+                };
+                let rangefinder = scene.rangefinder.filter(|_| scene.vo.use_rangefinder);
+                let settings = ReplaySettings {
+                    seed,
+                    vo: scene.vo.clone(),
+                };
+                let text = format!(
+                    "# The VO's settings and seed flying {} in the closed loop: `vobench vo` \
+                     replays the sequence with them.\n{}",
+                    scene.name,
+                    toml::to_string(&settings).context("writing the VO settings")?
+                );
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                let file = dir.join(REPLAY_SETTINGS);
+                std::fs::write(&file, text)
+                    .with_context(|| format!("writing {}", file.display()))?;
+                Ok(SequenceOut {
+                    writer: Some(crate::dataset::euroc_writer::EurocWriter::create(
+                        dir,
+                        &sheet,
+                        rangefinder.is_some(),
+                    )?),
+                    imu: scene.imu,
+                    rangefinder,
+                })
+            })
             .transpose()?;
         Ok(CameraInLoop {
             world,
@@ -766,6 +869,7 @@ impl CameraInLoop {
             recent: PoseHistory::default(),
             in_flight: None,
             rerun,
+            sequence,
         })
     }
 
@@ -782,6 +886,7 @@ impl CameraInLoop {
         world_from_body: &Isometry3<f64>,
         range: Option<sim::sensors::RangeReading>,
         truth: Isometry3<f64>,
+        velocity: Vector3<f64>,
     ) -> Result<()> {
         let t = t_us as f64 * 1e-6;
         let cond = sim::render::Conditions::at(scene, &self.world, t);
@@ -826,6 +931,7 @@ impl CameraInLoop {
             range,
             imu: std::mem::take(&mut self.imu),
             truth,
+            velocity,
             rendering,
             render_ms: started.elapsed().as_secs_f64() * 1e3,
         });
@@ -879,6 +985,17 @@ impl CameraInLoop {
             .map_err(|e| anyhow!("VO: {e}"))?;
         let vo_ms = started.elapsed().as_secs_f64() * 1e3;
         rec.vo_ms.push(vo_ms);
+        if let Some(w) = self.sequence.as_mut().and_then(|s| s.writer.as_mut()) {
+            let size = (self.model.width, self.model.height);
+            let cam = self.model.world_from_camera(&f.truth);
+            w.frame(f.t_us, size, &self.last, &cam, &f.velocity)?;
+            for s in &f.imu {
+                w.imu(s);
+            }
+            if let Some(r) = f.range {
+                w.range(r.t_us, r.metres);
+            }
+        }
         if let Some(log) = self.rerun.as_mut() {
             log.camera_frame(&self.last, &est, &f.truth, vo_ms, render_ms)?;
         }
@@ -898,6 +1015,8 @@ struct InFlight {
     imu: Vec<vo::ImuSample>,
     /// The true body pose at capture.
     truth: Isometry3<f64>,
+    /// The camera's true velocity at capture (world).
+    velocity: Vector3<f64>,
     /// Submitted to the renderer (else the image is already in `last`).
     rendering: bool,
     /// Wall ms spent submitting.
@@ -1126,7 +1245,8 @@ mod tests {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml");
         let text = std::fs::read_to_string(&path).unwrap() + faults;
         let scene = scenes::load_str(&text, &path).unwrap_or_else(|e| panic!("{e}"));
-        let mut cam = CameraInLoop::new(&scene, 1, None).unwrap();
+        let opts = LoopOptions::new(NavSource::Vo, 1, 1.0);
+        let mut cam = CameraInLoop::new(&scene, &opts, None).unwrap();
         let mut rec = Recording::default();
         times
             .iter()
@@ -1141,6 +1261,7 @@ mod tests {
                     &body,
                     Some(sim::sensors::RangeReading { metres: 1.2, t_us }),
                     body,
+                    Vector3::zeros(),
                 )
                 .unwrap();
                 cam.finish(&mut rec).unwrap();

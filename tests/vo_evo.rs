@@ -56,7 +56,7 @@ fn ate_and_rpe_agree_with_evo_within_a_millimetre() {
         sequence: seq,
         groundtruth: None,
         out: out.path().to_path_buf(),
-        seed: 0,
+        seed: None,
         max_frames: None,
         frontend: Default::default(),
         imu: false,

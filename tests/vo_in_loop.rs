@@ -205,3 +205,74 @@ fn vo_frontend_orb_in_a_scene_runs_orb_and_ends_safely() {
         "ORB claimed poses its covariance does not cover: {m:#}"
     );
 }
+
+/// TUM rows (t, x, y, z) of a trajectory file.
+fn tum_positions(p: &Path) -> Vec<[f64; 4]> {
+    std::fs::read_to_string(p)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect()
+}
+
+#[test]
+fn a_recorded_flight_replays_offline_to_the_estimates_it_flew_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A feature budget other than `vobench vo`'s own: the replay must take the flight's.
+    let scene = hover(d, "hover.toml", 2.0, Some(150));
+    let (flight, seq, replay) = (d.join("flight"), d.join("seq"), d.join("replay"));
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let o = vobench(&[
+        "run",
+        &s(&scene),
+        "--out",
+        &s(&flight),
+        "--record-sequence",
+        &s(&seq),
+    ]);
+    assert!(flight.join("vo.tum").is_file(), "{}", text(&o));
+    let settings = std::fs::read_to_string(seq.join("vo.toml")).unwrap();
+    assert!(settings.contains("max_features = 150"), "{settings}");
+    let o = vobench(&[
+        "vo",
+        &s(&seq),
+        "--imu",
+        "--rangefinder",
+        "--out",
+        &s(&replay),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let flown = tum_positions(&flight.join("vo.tum"));
+    let replayed = tum_positions(&replay.join("vo.tum"));
+    // The loop's trajectory holds the estimates it delivered (at the link's rate); each must
+    // be the replay's estimate for the same frame, to the micrometre (the sensors are written
+    // unrounded; what is left is T_BS re-orthonormalised when read).
+    let mut matched = 0;
+    for f in &flown {
+        let r = replayed
+            .iter()
+            .find(|r| (r[0] - f[0]).abs() < 1e-4)
+            .unwrap_or_else(|| panic!("no replayed frame at {} s", f[0]));
+        let err = ((1..4).map(|k| (r[k] - f[k]).powi(2)).sum::<f64>()).sqrt();
+        assert!(
+            err < 1e-5,
+            "at {} s the replay is {err} m from the flight",
+            f[0]
+        );
+        matched += 1;
+    }
+    assert!(matched > 30, "only {matched} estimates compared");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(replay.join("metrics.json")).unwrap())
+            .unwrap();
+    let scene_seed = toml::from_str::<toml::Table>(&std::fs::read_to_string(&scene).unwrap())
+        .unwrap()["seed"]
+        .as_integer()
+        .unwrap();
+    assert_eq!(m["seed"].as_i64(), Some(scene_seed), "the flight's seed");
+}

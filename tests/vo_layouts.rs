@@ -46,7 +46,7 @@ fn args(dir: &Path, out: &Path) -> VoArgs {
         sequence: dir.to_path_buf(),
         groundtruth: None,
         out: out.to_path_buf(),
-        seed: 0,
+        seed: None,
         max_frames: None,
         frontend: Default::default(),
         imu: false,

@@ -12,7 +12,7 @@ fn vo_args(seq: &std::path::Path, out: PathBuf, sensors: bool) -> VoArgs {
         sequence: seq.to_path_buf(),
         groundtruth: None,
         out,
-        seed: 0,
+        seed: None,
         max_frames: None,
         frontend: Default::default(),
         imu: sensors,

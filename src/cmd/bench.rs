@@ -55,9 +55,9 @@ fn vo_pair(seq: &Path, work: &Path) -> Result<Value> {
             calib: None,
             groundtruth: None,
             out: work.join(dir),
-            seed: 0,
+            seed: None,
             max_frames: None,
-            frontend,
+            frontend: Some(frontend),
             imu: false,
             rangefinder: false,
         })

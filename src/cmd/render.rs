@@ -1,36 +1,23 @@
 //! `vobench render`: frames of a scene without physics, along the mission flown kinematically.
 //!
-//! `--at S` writes one PNG; `--frames N` writes a sequence in the EuRoC layout so that any
-//! VO tool can run on it:
-//!
-//! ```text
-//! DIR/mav0/cam0/data/<ns>.png            8-bit gray frames, named by sim time in ns
-//! DIR/mav0/cam0/data.csv                 #timestamp [ns],filename
-//! DIR/mav0/cam0/sensor.yaml              intrinsics, radial-tangential distortion, T_BS
-//! DIR/mav0/state_groundtruth_estimate0/data.csv
-//!                                        camera poses (world ENU ← camera) and velocities
-//! DIR/mav0/imu0/data.csv                 200 Hz gyro and accelerometer of the body flying
-//!                                        the path, tilting as it accelerates (body FLU),
-//!                                        with the scene's noise
-//! DIR/mav0/range0/data.csv               the downward rangefinder's readings (scenes with
-//!                                        one): #timestamp [ns],range [m], at its own rate
-//! ```
+//! `--at S` writes one PNG; `--frames N` writes a sequence in the EuRoC layout
+//! ([`crate::dataset::euroc_writer`]) so that any VO tool can run on it, with the body's IMU
+//! (`imu0`, 200 Hz, body FLU, tilting as it accelerates) and the downward rangefinder
+//! (`range0`, scenes with one).
 //!
 //! The IMU and rangefinder go through the scene's own sensor models (noise, rates, range
 //! limits, bias and dropout faults), seeded as the closed loop seeds them, so `vobench vo
 //! --imu --rangefinder` runs the VO on the sensors it flies with.
-//!
-//! Unlike the EuRoC dataset, the ground truth here is the pose of the camera itself (what a
-//! VO estimates), not of the body; `T_BS` in `sensor.yaml` still gives body ← camera.
 
-use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{Context, bail};
 use sim::flight_path::FlightPath;
 use sim::render::{Conditions, FrameRequest, Gpu, RenderOptions, Renderer, save_gray_png};
 use sim::world::World;
+
+use crate::dataset::euroc_writer::{CameraSheet, EurocWriter};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct RenderArgs {
@@ -226,13 +213,13 @@ fn write_euroc(
     n: u32,
     mut log: Option<Recorded>,
 ) -> anyhow::Result<()> {
-    let cam_dir = args.out.join("mav0/cam0");
-    let data_dir = cam_dir.join("data");
-    let gt_dir = args.out.join("mav0/state_groundtruth_estimate0");
-    for d in [&data_dir, &gt_dir] {
-        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-    }
-    write_file(&cam_dir.join("sensor.yaml"), &sensor_yaml(r, scene))?;
+    let sheet = CameraSheet {
+        source: &format!("vobench render from {}", scene.name),
+        rate_hz: scene.camera.rate,
+        intrinsics: crate::faults::told_camera(r.camera(), &[], 0.0),
+        body_from_camera: r.camera().body_from_camera,
+    };
+    let mut out = EurocWriter::create(&args.out, &sheet, scene.rangefinder.is_some())?;
 
     let bar = if args.quiet {
         indicatif::ProgressBar::hidden()
@@ -245,87 +232,67 @@ fn write_euroc(
         )
         .expect("valid template"),
     );
-    let mut frames_csv = String::from("#timestamp [ns],filename\n");
-    let mut gt_csv = String::from(
-        "#timestamp,p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],\
-         q_RS_z [],v_RS_R_x [m s^-1],v_RS_R_y [m s^-1],v_RS_R_z [m s^-1],\
-         b_w_RS_S_x [rad s^-1],b_w_RS_S_y [rad s^-1],b_w_RS_S_z [rad s^-1],\
-         b_a_RS_S_x [m s^-2],b_a_RS_S_y [m s^-2],b_a_RS_S_z [m s^-2]\n",
-    );
-    let (w, h) = (scene.camera.resolution[0], scene.camera.resolution[1]);
+    let size = (scene.camera.resolution[0], scene.camera.resolution[1]);
     let mut last = None;
     let started = std::time::Instant::now();
     for i in 0..n {
         let t_us = frame_time_us(args.start, scene.camera.rate, i);
-        let ns = t_us * 1000;
         let depth = log.as_mut().map(|l| &mut l.depth);
         let gray = render_at(r, scene, world, path, t_us, i as u64, &mut last, depth)?;
-        let name = format!("{ns}.png");
-        save_gray_png(&data_dir.join(&name), w, h, &gray)?;
         if let Some(l) = log.as_mut() {
             l.frame(path, t_us, &gray)?;
         }
-        writeln!(frames_csv, "{ns},{name}").expect("string write");
-
         let st = path.state(t_us as f64 * 1e-6);
         let cam = r.camera().world_from_camera(&st.pose());
-        let p = cam.translation.vector;
-        let q = cam.rotation.coords; // x, y, z, w
         // Velocity of the optical centre: body velocity plus the body's rotation × lever arm.
         let lever = cam.translation.vector - st.pose().translation.vector;
         let v = nalgebra::Vector3::from(st.velocity)
             + path.angular_velocity(t_us as f64 * 1e-6).cross(&lever);
-        writeln!(
-            gt_csv,
-            "{ns},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},0,0,0,0,0,0",
-            p.x, p.y, p.z, q.w, q.x, q.y, q.z, v[0], v[1], v[2]
-        )
-        .expect("string write");
+        out.frame(t_us, size, &gray, &cam, &v)?;
         bar.inc(1);
     }
     bar.finish_and_clear();
-    write_file(&cam_dir.join("data.csv"), &frames_csv)?;
-    write_file(&gt_dir.join("data.csv"), &gt_csv)?;
     let last_us = frame_time_us(args.start, scene.camera.rate, n.saturating_sub(1));
     write_sensors(
-        &args.out.join("mav0"),
+        &mut out,
         scene,
         world,
         path,
         (frame_time_us(args.start, scene.camera.rate, 0), last_us),
+    );
+    let mav0 = out.finish(
+        &scene.imu,
+        "vobench simulated IMU of the body on the kinematic path (FLU)",
+        scene.rangefinder.as_ref(),
     )?;
     let secs = started.elapsed().as_secs_f64();
     eprintln!(
         "render: {n} frames in {secs:.1} s ({:.1} ms/frame incl. PNG) → {}",
         secs * 1e3 / n.max(1) as f64,
-        args.out.join("mav0").display()
+        mav0.display()
     );
     Ok(())
 }
 
-/// EuRoC's imu0 at 200 Hz over [`from_us`, `to_us`], and the rangefinder's readings
-/// (`range0`, where the scene has one): what the body's sensors read flying the kinematic path
-/// (tilting with its acceleration, see `sim::flight_path`). The rangefinder's truth is the
-/// world's solids cast along the body's down axis, as MuJoCo casts it in the loop.
+/// The kinematic path's IMU sample period: EuRoC's 200 Hz.
+const IMU_PERIOD_US: u64 = 5_000;
+
+/// The IMU at 200 Hz over [`from_us`, `to_us`], and the rangefinder's readings (where the
+/// scene has one): what the body's sensors read flying the kinematic path (tilting with its
+/// acceleration, see `sim::flight_path`). The rangefinder's truth is the world's solids cast
+/// along the body's down axis, as MuJoCo casts it in the loop.
 fn write_sensors(
-    mav0: &Path,
+    out: &mut EurocWriter,
     scene: &scenes::Scenario,
     world: &World,
     path: &FlightPath,
     (from_us, to_us): (u64, u64),
-) -> anyhow::Result<()> {
-    const PERIOD_US: u64 = 5_000;
+) {
     let mut imu = sim::sensors::Imu::new(&scene.imu, &scene.faults, scene.seed);
     let mut rangefinder = scene
         .rangefinder
         .as_ref()
         .map(|r| sim::sensors::Rangefinder::new(r, &scene.faults, scene.seed));
-    let mut imu_csv = String::from(
-        "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],\
-         a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n",
-    );
-    let mut range_csv = String::from("#timestamp [ns],range [m]\n");
-    let mut last_range_us = None;
     let mut prev: Option<u64> = None;
     let mut t_us = from_us;
     while t_us <= to_us {
@@ -338,111 +305,23 @@ fn write_sensors(
         let w = r.inverse() * path.angular_velocity(t);
         let step = prev.map_or(0.0, |p| (t_us - p) as f64 * 1e-6);
         let s = imu.sample(t_us, step, w, f);
-        writeln!(
-            imu_csv,
-            "{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9}",
-            t_us * 1000,
-            s.gyro.x,
-            s.gyro.y,
-            s.gyro.z,
-            s.accel.x,
-            s.accel.y,
-            s.accel.z
-        )
-        .expect("string write");
+        out.imu(&vo::ImuSample {
+            t_us,
+            gyro: [s.gyro.x, s.gyro.y, s.gyro.z],
+            accel: [s.accel.x, s.accel.y, s.accel.z],
+        });
         if let Some(rf) = rangefinder.as_mut() {
             let down = r * -nalgebra::Vector3::z();
             // No cut-off, as MuJoCo's ray has none: the sensor's model applies its limits.
             let at = nalgebra::Point3::from(st.position);
             let truth = world.ray_cast(at, down, f64::INFINITY);
-            if let Some(reading) = rf.sample(t_us, truth)
-                && last_range_us != Some(reading.t_us)
-            {
-                last_range_us = Some(reading.t_us);
-                writeln!(range_csv, "{},{:.6}", reading.t_us * 1000, reading.metres)
-                    .expect("string write");
+            if let Some(reading) = rf.sample(t_us, truth) {
+                out.range(reading.t_us, reading.metres);
             }
         }
         prev = Some(t_us);
-        t_us += PERIOD_US;
+        t_us += IMU_PERIOD_US;
     }
-    let imu_dir = mav0.join("imu0");
-    std::fs::create_dir_all(&imu_dir).with_context(|| format!("creating {}", imu_dir.display()))?;
-    write_file(&imu_dir.join("data.csv"), &imu_csv)?;
-    write_file(
-        &imu_dir.join("sensor.yaml"),
-        &format!(
-            "sensor_type: imu\ncomment: vobench simulated IMU of the body on the kinematic path (FLU)\n\
-             T_BS:\n  cols: 4\n  rows: 4\n  data: [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, \
-             0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]\n\
-             rate_hz: 200\ngyroscope_noise_density: {}\ngyroscope_random_walk: {}\n\
-             accelerometer_noise_density: {}\naccelerometer_random_walk: {}\n",
-            scene.imu.gyro_noise_density,
-            scene.imu.gyro_bias_walk,
-            scene.imu.accel_noise_density,
-            scene.imu.accel_bias_walk
-        ),
-    )?;
-    if let Some(cfg) = &scene.rangefinder {
-        let dir = mav0.join("range0");
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        write_file(&dir.join("data.csv"), &range_csv)?;
-        write_file(
-            &dir.join("sensor.yaml"),
-            &format!(
-                "sensor_type: rangefinder\ncomment: vobench simulated downward rangefinder \
-                 along the body's -z from its origin\nrate_hz: {}\nmin_range: {}\n\
-                 max_range: {}\nnoise_sigma: {}\n",
-                cfg.rate, cfg.min_range, cfg.max_range, cfg.noise
-            ),
-        )?;
-    }
-    Ok(())
-}
-
-/// `sensor.yaml` of EuRoC's cam0: intrinsics, distortion and body ← camera extrinsics.
-fn sensor_yaml(r: &Renderer, scene: &scenes::Scenario) -> String {
-    let m = r.camera();
-    let t = m.body_from_camera.to_homogeneous();
-    let mut rows = Vec::new();
-    for i in 0..4 {
-        rows.push(
-            (0..4)
-                .map(|j| format!("{:.12}", t[(i, j)]))
-                .collect::<Vec<_>>()
-                .join(", "),
-        );
-    }
-    let [k1, k2, p1, p2] = m.distortion;
-    format!(
-        "%YAML:1.0\n\
-         # Written by vobench render from {scene}.\n\
-         sensor_type: camera\n\
-         comment: vobench simulated camera (ground truth is of this camera, not the body)\n\
-         \n\
-         # Sensor extrinsics wrt. the body-frame (FLU): body <- camera.\n\
-         T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n\
-         \n\
-         rate_hz: {rate}\n\
-         resolution: [{w}, {h}]\n\
-         camera_model: pinhole\n\
-         intrinsics: [{fx}, {fy}, {cx}, {cy}] #fu, fv, cu, cv\n\
-         distortion_model: radial-tangential\n\
-         distortion_coefficients: [{k1}, {k2}, {p1}, {p2}]\n",
-        rows.join(",\n         "),
-        scene = scene.name,
-        rate = scene.camera.rate,
-        w = m.width,
-        h = m.height,
-        fx = m.fx,
-        fy = m.fy,
-        cx = m.cx,
-        cy = m.cy,
-    )
-}
-
-fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 #[cfg(test)]

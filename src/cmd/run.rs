@@ -33,6 +33,11 @@ pub struct RunArgs {
     /// Output folder (default: out/<scene name>/).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also write what the VO flew on (frames, IMU, rangefinder, the camera's true poses) as a
+    /// EuRoC sequence in DIR: `vobench vo DIR --imu --rangefinder --seed N` replays it, open
+    /// loop, so a VO change can be compared on the very flight that went wrong.
+    #[arg(long, value_name = "DIR")]
+    pub record_sequence: Option<PathBuf>,
     #[command(flatten)]
     pub rerun: crate::rerun_log::RerunArgs,
 }
@@ -84,6 +89,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         args.duration.unwrap_or(scene.duration),
     );
     opts.autopilot = autopilot;
+    opts.record_sequence = args.record_sequence.clone();
     eprintln!(
         "flying `{}` for {:.0} s of sim time with {}, nav {} …",
         scene.name,

@@ -28,15 +28,16 @@ pub struct VoArgs {
     /// Output directory.
     #[arg(long, default_value = "out/vo")]
     pub out: PathBuf,
-    /// Seed of the VO's RANSAC.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    /// Seed of the VO's RANSAC (default: the flight's, for a sequence `vobench run
+    /// --record-sequence` wrote; else 0).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Process at most this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
-    /// The VO's feature frontend.
-    #[arg(long, value_enum, default_value_t = FrontendArg::Klt)]
-    pub frontend: FrontendArg,
+    /// The VO's feature frontend (default: the flight's, for a recorded flight; else klt).
+    #[arg(long, value_enum)]
+    pub frontend: Option<FrontendArg>,
     /// Give the VO the sequence's IMU (EuRoC `imu0/`, as `vobench render` writes it): the
     /// gyro aids tracking and the accelerometer gives the metric scale, so poses are claimed
     /// only in metres, once the scale is known.
@@ -114,6 +115,19 @@ pub fn run(cmd: &VoCommand) -> Result<()> {
     Ok(())
 }
 
+/// The VO settings a recorded flight left beside its sequence (`vo.toml`), if any.
+fn replay_settings(dir: &Path) -> Result<Option<crate::closed_loop::ReplaySettings>> {
+    let file = dir.join(crate::closed_loop::REPLAY_SETTINGS);
+    if !dir.is_dir() || !file.is_file() {
+        return Ok(None);
+    }
+    let text =
+        std::fs::read_to_string(&file).with_context(|| format!("reading {}", file.display()))?;
+    toml::from_str(&text)
+        .map(Some)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))
+}
+
 fn fmt(v: &serde_json::Value) -> String {
     v.as_f64()
         .map(|x| format!("{x:.3}"))
@@ -174,12 +188,28 @@ pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>
     let mut cfg = VoConfig::new(camera);
     cfg.require_metric_scale = args.imu || args.rangefinder;
     cfg.body_from_camera = body_from_camera;
-    cfg.seed = args.seed;
-    cfg.frontend = args.frontend.into();
-    // Keep about one feature per 1000 px² and 200–400 features in all.
-    let area = (camera.width * camera.height) as f64;
-    cfg.max_features = ((area / 1000.0) as usize).clamp(200, 400);
-    cfg.cell_size = ((area / cfg.max_features as f64).sqrt() * 0.9) as usize;
+    let flight = replay_settings(&args.sequence)?;
+    if let Some(f) = &flight {
+        // A recorded flight: the VO it flew with, so the replay repeats its estimates.
+        crate::closed_loop::apply_vo_settings(&mut cfg, &f.vo);
+        eprintln!(
+            "vo: the flight's VO settings and seed ({}) from {}",
+            f.seed,
+            args.sequence
+                .join(crate::closed_loop::REPLAY_SETTINGS)
+                .display()
+        );
+    } else {
+        // Keep about one feature per 1000 px² and 200–400 features in all.
+        let area = (camera.width * camera.height) as f64;
+        cfg.max_features = ((area / 1000.0) as usize).clamp(200, 400);
+        cfg.cell_size = ((area / cfg.max_features as f64).sqrt() * 0.9) as usize;
+    }
+    let seed = args.seed.or(flight.as_ref().map(|f| f.seed)).unwrap_or(0);
+    cfg.seed = seed;
+    if let Some(f) = args.frontend {
+        cfg.frontend = f.into();
+    }
     let mut vo = Vo::new(cfg).context("VO configuration")?;
     let mut frame_log = rec
         .map(|r| {
@@ -317,7 +347,7 @@ pub fn evaluate_recorded(args: &VoArgs, rec: Option<&crate::rerun_log::Recorder>
     let metrics = json!({
         "sequence": args.sequence.display().to_string(),
         "layout": layout,
-        "seed": args.seed,
+        "seed": seed,
         "vo_frontend": vo.config().frontend.name(),
         "passed": failures.is_empty(),
         "failures": failures,

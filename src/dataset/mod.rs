@@ -3,6 +3,7 @@
 //! and (when present) the ground-truth body trajectory.
 
 pub mod euroc;
+pub mod euroc_writer;
 pub mod kitti;
 pub mod tum;
 pub mod video;
