@@ -88,3 +88,23 @@ fn the_stand_in_flies_the_tour_on_its_planned_path_on_perfect_nav() {
         "passed {closest:.2} m from the pillar's axis; the path keeps 0.8 m"
     );
 }
+
+#[test]
+fn recording_a_sequence_without_a_camera_in_the_loop_is_refused_before_it_flies() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    let o = Command::new(env!("CARGO_BIN_EXE_vobench"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "scenes/office_hover.toml", "--nav", "truth"])
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .arg("--record-sequence")
+        .arg(&seq)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("--nav vo"), "{err}");
+    assert!(!seq.exists(), "nothing is written");
+    assert!(!dir.path().join("out").exists(), "nothing is flown");
+}

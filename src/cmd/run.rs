@@ -89,6 +89,12 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         args.duration.unwrap_or(scene.duration),
     );
     opts.autopilot = autopilot;
+    if args.record_sequence.is_some() && args.nav == Nav::Truth {
+        anyhow::bail!(
+            "--record-sequence records what the VO flew on; with --nav truth no camera or VO \
+             flies (use --nav vo, the default)"
+        );
+    }
     opts.record_sequence = args.record_sequence.clone();
     eprintln!(
         "flying `{}` for {:.0} s of sim time with {}, nav {} …",
