@@ -34,9 +34,10 @@ pub struct RunArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Also write what the VO flew on (frames, IMU, rangefinder, the camera's true poses) as a
-    /// EuRoC sequence in DIR: `vobench vo DIR --imu --rangefinder` replays it with the flight's VO settings and seed, open
-    /// loop, so a VO change can be compared on the very flight that went wrong. Lossless frames
-    /// take room: ~170 KB each, ~5 MB per sim second at 30 fps (office_tour: 267 MB).
+    /// EuRoC sequence in DIR: `vobench vo DIR --imu --rangefinder` replays it with the flight's
+    /// VO settings and seed, open loop, so a VO change can be compared on the very flight that
+    /// went wrong. Lossless frames take room: ~170 KB each, ~5 MB per sim second at 30 fps
+    /// (office_tour: 267 MB).
     #[arg(long, value_name = "DIR")]
     pub record_sequence: Option<PathBuf>,
     #[command(flatten)]
