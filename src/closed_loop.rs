@@ -574,8 +574,8 @@ fn fly_inner(
     {
         offer.take(done, rec, &mut pending);
     }
-    if let Some(dir) = camera.as_mut().and_then(|c| c.sequence.as_mut()) {
-        let mav0 = dir.finish()?;
+    if let Some(seq) = camera.as_mut().and_then(|c| c.sequence.as_mut()) {
+        let mav0 = seq.finish()?;
         rec.events
             .push((last_t, format!("sequence recorded in {}", mav0.display())));
     }
@@ -700,7 +700,7 @@ struct SequenceOut {
 }
 
 impl SequenceOut {
-    /// Writes the CSV files; returns the `mav0` folder (once; later calls do nothing).
+    /// Writes the CSV files; returns the `mav0` folder (once: a second call is an error).
     fn finish(&mut self) -> Result<std::path::PathBuf> {
         let w = self
             .writer
@@ -834,23 +834,22 @@ impl CameraInLoop {
                     seed,
                     vo: scene.vo.clone(),
                 };
+                let writer = crate::dataset::euroc_writer::EurocWriter::create(
+                    dir,
+                    &sheet,
+                    rangefinder.is_some(),
+                )?;
                 let text = format!(
                     "# The VO's settings and seed flying {} in the closed loop: `vobench vo` \
                      replays the sequence with them.\n{}",
                     scene.name,
                     toml::to_string(&settings).context("writing the VO settings")?
                 );
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("creating {}", dir.display()))?;
                 let file = dir.join(REPLAY_SETTINGS);
                 std::fs::write(&file, text)
                     .with_context(|| format!("writing {}", file.display()))?;
                 Ok(SequenceOut {
-                    writer: Some(crate::dataset::euroc_writer::EurocWriter::create(
-                        dir,
-                        &sheet,
-                        rangefinder.is_some(),
-                    )?),
+                    writer: Some(writer),
                     imu: scene.imu,
                     rangefinder,
                 })

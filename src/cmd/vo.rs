@@ -118,7 +118,7 @@ pub fn run(cmd: &VoCommand) -> Result<()> {
 /// The VO settings a recorded flight left beside its sequence (`vo.toml`), if any.
 fn replay_settings(dir: &Path) -> Result<Option<crate::closed_loop::ReplaySettings>> {
     let file = dir.join(crate::closed_loop::REPLAY_SETTINGS);
-    if !dir.is_dir() || !file.is_file() {
+    if !file.is_file() {
         return Ok(None);
     }
     let text =

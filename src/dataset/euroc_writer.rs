@@ -43,7 +43,6 @@ pub struct EurocWriter {
     imu_csv: String,
     range_csv: Option<String>,
     last_range_us: Option<u64>,
-    frames: usize,
     /// First and last IMU sample times, µs, and their count (for the rate in `sensor.yaml`).
     imu_span: Option<(u64, u64, usize)>,
 }
@@ -77,7 +76,6 @@ impl EurocWriter {
             ),
             range_csv: rangefinder.then(|| String::from("#timestamp [ns],range [m]\n")),
             last_range_us: None,
-            frames: 0,
             imu_span: None,
         })
     }
@@ -105,7 +103,6 @@ impl EurocWriter {
             p.x, p.y, p.z, q.w, q.x, q.y, q.z, v[0], v[1], v[2]
         )
         .expect("string write");
-        self.frames += 1;
         Ok(())
     }
 
@@ -136,11 +133,6 @@ impl EurocWriter {
             self.last_range_us = Some(t_us);
             writeln!(csv, "{},{}", t_us * 1000, metres).expect("string write");
         }
-    }
-
-    /// Frames written so far.
-    pub fn frames(&self) -> usize {
-        self.frames
     }
 
     /// Writes the CSV files and the IMU's and rangefinder's `sensor.yaml` (their noise, so a
