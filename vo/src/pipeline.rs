@@ -25,7 +25,9 @@ use crate::orb::{Descriptor, OrbParams, TrackQuery};
 use crate::pnp::{PoseCw, RotationPrior, pnp_ransac_with_prior};
 use crate::pyramid::Pyramid;
 use crate::ransac::{RelativePose, essential_ransac, rotation_ransac, translation_ransac};
-use crate::scale::{FitSource, HeightScale, ScaleEstimator, most_certain_fit, scale_sample};
+use crate::scale::{
+    FitSource, FloorFit, HeightScale, most_certain_fit, scale_doubt_after, scale_sample,
+};
 use crate::scale_filter::{FrameMotion, ScaleFilter};
 use crate::triangulate::{parallax, reprojection_error2, triangulate};
 use crate::window::KeyframeWindow;
@@ -298,13 +300,6 @@ const STILL_MIN_REF_FRAMES: u32 = 5;
 const LOST_POS_VAR: f64 = 1.0e4;
 /// Frames of (map height, rangefinder height) pairs in the scale fit.
 const HEIGHT_WINDOW: usize = 30;
-/// Relative scale doubt per √keyframe since the scale was last fitted: new points are
-/// triangulated from the current, slightly off, map, so its scale wanders as a random walk.
-/// office_tour's map moved 8.7 % in 58 keyframes between two rangefinder fits (1.1 % per
-/// √keyframe). Grown linearly (0.5 % a keyframe) the doubt claimed 25 % after 50 keyframes —
-/// 3σ of 3 m against a true error of 0.3 m — and the scale was then dropped as unknown, which
-/// failed every tour's navigation 15 s in.
-const SCALE_DRIFT_PER_KEYFRAME: f64 = 0.015;
 /// Least time between keyframes made only because the view holds few corners, µs.
 const POOR_VIEW_KEYFRAME_US: u64 = 95_000;
 /// Frames after a map is made during which a better scale re-places its whole displacement:
@@ -312,8 +307,6 @@ const POOR_VIEW_KEYFRAME_US: u64 = 95_000;
 /// describes all of that displacement (a take-off climb of a metre, placed with the first
 /// rough fit and frozen, kept its few percent of scale error as a standing offset).
 const REPLACE_FRAMES: usize = HEIGHT_WINDOW;
-/// Least relative doubt of a scale from the floor points under the camera.
-const FLOOR_SCALE_MIN_REL: f64 = 0.1;
 const LOST_ROT_VAR: f64 = 1.0;
 /// Longest a map is held through a turn without a pose from it, µs.
 const HOLD_MAX_US: u64 = 3_000_000;
@@ -371,7 +364,8 @@ pub struct Vo {
     last_t: Option<u64>,
     median_depth: f64,
     frozen_frames: u32,
-    scale: ScaleEstimator,
+    /// The floor points' scale samples.
+    floor: FloorFit,
     scale_scratch: Vec<[f64; 3]>,
     pnp_scratch: PnpScratch,
     /// The camera centre claimed, metres (world); the body is claimed a lever arm from it.
@@ -482,7 +476,7 @@ impl Vo {
             last_t: None,
             median_depth: 1.0,
             frozen_frames: 0,
-            scale: ScaleEstimator::new(31),
+            floor: FloorFit::new(31),
             scale_scratch: Vec::new(),
             pnp_scratch: PnpScratch::default(),
             out_cam: cfg.body_from_camera.translation.vector,
@@ -1023,7 +1017,7 @@ impl Vo {
             self.reset_counter += 1;
         }
         self.initialised_once = true;
-        self.scale.clear();
+        self.floor.clear();
         self.path_since_init = 0.0;
         self.scale_doubt_m = 0.0;
         self.turn_var = 0.0;
@@ -1410,7 +1404,7 @@ impl Vo {
             .filter_map(|t| t.landmark.map(|p| self.pose.apply(&p)))
             .collect();
         if let Some(s) = scale_sample(range, &ray, &pts, 12, &mut self.scale_scratch) {
-            self.scale.push(s);
+            self.floor.push(s);
         }
     }
 
@@ -1487,15 +1481,15 @@ impl Vo {
         {
             self.keyframes_since_fit += self.keyframe_share(p);
         }
+        if let Some(p) = kf_parallax {
+            self.floor.keyframe(self.keyframe_share(p));
+        }
         let current = self
             .scale_fit
             .map(|(_, rel)| scale_doubt_after(rel, self.keyframes_since_fit))
             .unwrap_or(f64::INFINITY);
         let from_height = self.heights.estimate(self.cfg.range_sigma_m);
-        let from_floor = self
-            .scale
-            .estimate(3)
-            .map(|(m, spread)| (m, (2.0 * spread).max(FLOOR_SCALE_MIN_REL)));
+        let from_floor = self.floor.fit();
         // The window fit only starts the filter; the filter then learns from every frame.
         let window = self
             .imu_scale
@@ -1854,11 +1848,6 @@ fn frame_identical(a: &Pyramid, b: &Pyramid) -> bool {
 fn pose_to_isometry(p: &PoseCw) -> Isometry3<f64> {
     let r = UnitQuaternion::from_matrix(&p.r);
     Isometry3::from_parts(Translation3::from(p.t), r).inverse()
-}
-
-/// The relative 1σ of a scale fitted to `rel`, `keyframes` (parallax-weighted) later.
-fn scale_doubt_after(rel: f64, keyframes: f64) -> f64 {
-    (rel * rel + SCALE_DRIFT_PER_KEYFRAME.powi(2) * keyframes).sqrt()
 }
 
 /// A camera pose taken apart for the body (see [`Vo::body_parts`]).

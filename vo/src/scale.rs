@@ -67,6 +67,71 @@ impl ScaleEstimator {
     }
 }
 
+/// Relative scale doubt per √keyframe since the scale was last fitted: new points are
+/// triangulated from the current, slightly off, map, so its scale wanders as a random walk.
+/// office_tour's map moved 8.7 % in 58 keyframes between two rangefinder fits (1.1 % per
+/// √keyframe). Grown linearly (0.5 % a keyframe) the doubt claimed 25 % after 50 keyframes —
+/// 3σ of 3 m against a true error of 0.3 m — and the scale was then dropped as unknown, which
+/// failed every tour's navigation 15 s in.
+const SCALE_DRIFT_PER_KEYFRAME: f64 = 0.015;
+
+/// The relative 1σ of a scale fitted to `rel`, `keyframes` (parallax-weighted) later.
+pub(crate) fn scale_doubt_after(rel: f64, keyframes: f64) -> f64 {
+    (rel * rel + SCALE_DRIFT_PER_KEYFRAME.powi(2) * keyframes).sqrt()
+}
+
+/// Least relative doubt of a scale from the floor points under the camera.
+const FLOOR_SCALE_MIN_REL: f64 = 0.1;
+/// Fewest floor samples that make a fit.
+const FLOOR_MIN_SAMPLES: usize = 3;
+
+/// The scale from the floor points ([`scale_sample`]) as a fit that ages like any other: its
+/// doubt grows with the keyframes made since its newest sample, and samples from before a gap
+/// of a keyframe or more are dropped when a new one comes (they describe the map as it was).
+/// A forward camera's map rarely holds the floor: on office_tour seven samples of 12–13 s,
+/// kept at their σ of then, were adopted at 25.6 s, two corners later, and pulled the scale
+/// filter from 4.21 to 4.94 m per unit against a true 3.9.
+#[derive(Clone, Debug, Default)]
+pub struct FloorFit {
+    samples: ScaleEstimator,
+    keyframes_since: f64,
+}
+
+impl FloorFit {
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            samples: ScaleEstimator::new(capacity),
+            keyframes_since: 0.0,
+        }
+    }
+
+    pub fn clear(&mut self) {
+        self.samples.clear();
+        self.keyframes_since = 0.0;
+    }
+
+    /// A sample (metres per unit).
+    pub fn push(&mut self, s: f64) {
+        if self.keyframes_since > 1.0 {
+            self.samples.clear();
+        }
+        self.keyframes_since = 0.0;
+        self.samples.push(s);
+    }
+
+    /// A keyframe was made, counted by its share of a full one.
+    pub fn keyframe(&mut self, share: f64) {
+        self.keyframes_since += share;
+    }
+
+    /// Metres per unit and relative 1σ now.
+    pub fn fit(&mut self) -> Option<(f64, f64)> {
+        let (m, spread) = self.samples.estimate(FLOOR_MIN_SAMPLES)?;
+        let rel = (2.0 * spread).max(FLOOR_SCALE_MIN_REL);
+        Some((m, scale_doubt_after(rel, self.keyframes_since)))
+    }
+}
+
 /// One scale sample: `range_m` is the rangefinder reading along `ray` (unit, camera frame),
 /// `pts_cam` the map points in the camera frame (map units). The floor is taken as level with
 /// respect to the beam (a hovering drone is): each point at least 10° below the plane
@@ -299,6 +364,34 @@ impl HeightScale {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_floor_fit_ages_with_keyframes_and_a_sample_after_a_gap_starts_it_afresh() {
+        let mut f = FloorFit::new(31);
+        assert_eq!(f.fit(), None);
+        for s in [4.0, 4.0, 4.0] {
+            f.push(s);
+        }
+        assert_eq!(f.fit(), Some((4.0, FLOOR_SCALE_MIN_REL)));
+        // Half a keyframe later: still the same samples, a little more doubt.
+        f.keyframe(0.5);
+        let (m, rel) = f.fit().unwrap();
+        assert_eq!(m, 4.0);
+        assert!(rel > FLOOR_SCALE_MIN_REL);
+        // Many keyframes later the old fit is far less certain than a fresh one would be.
+        for _ in 0..40 {
+            f.keyframe(1.0);
+        }
+        let (_, rel) = f.fit().unwrap();
+        assert_eq!(rel, scale_doubt_after(FLOOR_SCALE_MIN_REL, 40.5));
+        assert!(rel > 1.3 * FLOOR_SCALE_MIN_REL, "{rel}");
+        // A new sample after the gap replaces the old ones: one is too few to fit.
+        f.push(6.0);
+        assert_eq!(f.fit(), None);
+        f.push(6.0);
+        f.push(6.0);
+        assert_eq!(f.fit(), Some((6.0, FLOOR_SCALE_MIN_REL)));
+    }
 
     #[test]
     fn a_confident_height_fit_overrules_the_scale_in_use_and_a_floor_fit_does_not() {
