@@ -1476,13 +1476,12 @@ impl Vo {
             self.push_height(body, up, r, at, now);
         }
         self.prev_height = Some((now, body.cam.dot(up)));
-        if let Some(p) = kf_parallax
-            && self.scale_fit.is_some()
-        {
-            self.keyframes_since_fit += self.keyframe_share(p);
-        }
         if let Some(p) = kf_parallax {
-            self.floor.keyframe(self.keyframe_share(p));
+            let share = self.keyframe_share(p);
+            if self.scale_fit.is_some() {
+                self.keyframes_since_fit += share;
+            }
+            self.floor.keyframe(share);
         }
         let current = self
             .scale_fit
