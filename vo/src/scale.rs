@@ -5,7 +5,7 @@
 use nalgebra::Vector3;
 
 /// Median-of-recent-samples scale estimator (metres per map unit).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct ScaleEstimator {
     samples: Vec<f64>,
     sorted: Vec<f64>,
@@ -91,7 +91,7 @@ const FLOOR_MIN_SAMPLES: usize = 3;
 /// A forward camera's map rarely holds the floor: on office_tour seven samples of 12–13 s,
 /// kept at their σ of then, were adopted at 25.6 s, two corners later, and pulled the scale
 /// filter from 4.21 to 4.94 m per unit against a true 3.9.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct FloorFit {
     samples: ScaleEstimator,
     keyframes_since: f64,
