@@ -1595,6 +1595,13 @@ impl Vo {
         if let (true, Some(s)) = (tracking, s) {
             let filtered = self.scale_filter.started();
             if self.placed_in_map {
+                if filtered {
+                    // Past steps re-scaled by what the filter learnt since: the position
+                    // moves, the velocity does not.
+                    let fix = self.scale_filter.take_output_fix();
+                    self.out_cam += fix;
+                    self.prev_out_pos += fix;
+                }
                 let d = p_int - self.prev_internal_cam;
                 let step = if filtered {
                     self.scale_filter.output_step(&d)
