@@ -47,10 +47,16 @@ const ROTATION_BLEND: f64 = 0.002;
 /// Random walk of the log scale per keyframe: new points come from the map as it is, so its
 /// scale moves when keyframes are made, not with time.
 const SCALE_WALK_PER_KEYFRAME: f64 = 0.005;
-/// And per √radian turned: a turn replaces the map's points with ones triangulated from the
-/// few centimetres the camera swings on its mount, and office_tour's map changed its scale by
-/// 4–33 % over a 90° corner (constant within 1–2 % along each leg).
-const SCALE_WALK_PER_RAD: f64 = 0.2;
+/// And per √radian of heading turned: a turn replaces the map's points with ones triangulated
+/// from the few centimetres the camera swings on its mount, and office_tour's map changed its
+/// scale by 4–33 % over a 90° corner in the loop, ×1.4–2.25 offline (turned on the spot), and
+/// stays within 1–2 % along each leg. Heading only: a flown drone's roll and pitch wobble, and
+/// its pitching as it speeds up, bring no new scenery, and counting them (0.35 per √radian of
+/// any rotation) loosened the scale all the time in the loop (8 of 15 flights passed). At 0.2
+/// per √radian of any rotation the filter took 5–10 s of the next leg to learn a corner's
+/// rescale offline; at 0.4 of heading yaw_in_place's hover turns, with no leg after them to
+/// learn from, let the scale wander (3 of 10 flights failed).
+const SCALE_WALK_PER_HEADING_RAD: f64 = 0.3;
 /// 1σ of a frame's camera displacement in the map, as a fraction of the median depth: the
 /// innovations office_tour's map gives are 1–3 × 10⁻⁴ of it; this allows for the runs in
 /// which a keyframe's adjustment moves the poses after it.
@@ -304,13 +310,15 @@ impl ScaleFilter {
             return;
         }
         let turned = (last.r_wb.inverse() * r_end).angle();
-        self.predict(dt, &dv, f.keyframe, turned);
+        let heading = heading_change(&last.r_wb, &r_end, &f.up).unwrap_or(turned);
+        self.predict(dt, &dv, f.keyframe, turned, heading);
         if let (Some((c0, l0)), Some((c1, l1))) = (last.cam, here) {
             self.update(dt, &dv, &dp, &(c1 - c0), &(l1 - l0), f.depth);
         }
     }
 
-    fn predict(&mut self, dt: f64, dv: &Vector3<f64>, keyframe: f64, turned: f64) {
+    /// `turned`: the body's rotation over the step, rad; `heading`: its heading change about up.
+    fn predict(&mut self, dt: f64, dv: &Vector3<f64>, keyframe: f64, turned: f64, heading: f64) {
         let e = self.x.fixed_rows::<3>(4).into_owned();
         let v = self.x.fixed_rows::<3>(0) + dv - e * dt;
         self.x.fixed_rows_mut::<3>(0).copy_from(&v);
@@ -323,8 +331,8 @@ impl ScaleFilter {
             q[(4 + k, 4 + k)] =
                 ACCEL_ERR_WALK * ACCEL_ERR_WALK * dt + ACCEL_ERR_PER_RAD.powi(2) * turned;
         }
-        q[(3, 3)] =
-            SCALE_WALK_PER_KEYFRAME.powi(2) * keyframe + SCALE_WALK_PER_RAD.powi(2) * turned;
+        q[(3, 3)] = SCALE_WALK_PER_KEYFRAME.powi(2) * keyframe
+            + SCALE_WALK_PER_HEADING_RAD.powi(2) * heading;
         self.p = f * self.p * f.transpose() + q;
         self.out_cross *= f.transpose();
     }
@@ -375,6 +383,17 @@ impl ScaleFilter {
     fn symmetrise(&mut self) {
         self.p = (self.p + self.p.transpose()) * 0.5;
     }
+}
+
+/// The angle between the body's forward axes at `a` and `b` seen from above (`up`, unit), rad;
+/// `None` where either points (nearly) along up.
+fn heading_change(a: &Rotation3<f64>, b: &Rotation3<f64>, up: &Vector3<f64>) -> Option<f64> {
+    let flat = |r: &Rotation3<f64>| {
+        let x = r * Vector3::x();
+        x - up * x.dot(up)
+    };
+    let (fa, fb) = (flat(a), flat(b));
+    (fa.norm() > 1e-6 && fb.norm() > 1e-6).then(|| fa.angle(&fb))
 }
 
 #[cfg(test)]
@@ -519,7 +538,7 @@ mod tests {
         let (f, _, out) = fly_output(leg(2.0), yaw, unit, (0.2, 1.0, 0.03), 4.5, 5.0);
         let (err, unfixed) = (out.fixed - out.truth, out.unfixed - out.truth);
         assert!(out.truth > 0.7, "{}", out.truth);
-        assert!(unfixed.abs() > 0.015, "{unfixed}");
+        assert!(unfixed.abs() > 0.01, "{unfixed}");
         assert!(err.abs() < 0.4 * unfixed.abs(), "{err} vs {unfixed}");
         // And the output's doubt still covers what is left.
         let sigma = f.output_variance()[(0, 0)].sqrt();
