@@ -95,3 +95,31 @@ fn asking_for_sensors_a_sequence_lacks_is_a_clear_error() {
         "{e}"
     );
 }
+
+/// The accuracy target, on the benchmark's own flight: office_tour's 21 m loop with
+/// four corners turned on the spot, flown offline with the scene's IMU and rangefinder,
+/// lands within 1 % of the distance flown. Measured 0.68 % (ATE 0.080 m) at this VO seed,
+/// 0.49–0.98 % at seeds 0–5, and 0.19–0.92 % on the same loop rendered at scene seeds 5 and
+/// 7; 1.2–2.9 % before the scale filter corrected its past steps (session 16).
+#[test]
+fn office_tour_flown_offline_lands_within_one_percent_of_its_distance() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    render(&RenderArgs {
+        scene: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/office_tour.toml"),
+        out: seq.clone(),
+        frames: Some(2250),
+        at: None,
+        start: 0.0,
+        quiet: true,
+    })
+    .unwrap();
+    let run = evaluate(&vo_args(&seq, dir.path().join("vo"), true)).unwrap();
+    let vo = &run.metrics["vo"];
+    assert_eq!(vo["scale"], "metric", "{vo}");
+    assert_eq!(vo["resets"], 0, "{vo}");
+    let drift = vo["drift_pct"].as_f64().unwrap();
+    let ate = vo["ate_rmse_m"].as_f64().unwrap();
+    assert!(drift <= 1.0, "drift {drift} % of distance (ATE {ate} m)");
+    assert!(ate < 0.15, "SE(3) ATE {ate} m");
+}
