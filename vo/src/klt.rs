@@ -60,7 +60,7 @@ struct Template<const W: usize> {
 }
 
 /// Bilinear weights and top-left integer pixel of a window of half size `r` centred at (x, y).
-#[inline]
+#[inline(always)]
 fn corner_and_weights(x: f32, y: f32, r: usize) -> (isize, isize, [f32; 4]) {
     let xf = x.floor();
     let yf = y.floor();
@@ -145,11 +145,12 @@ fn sample_window<const W: usize>(img: &GrayImage, x: f32, y: f32, r: usize, out:
 }
 
 /// Whether (x, y) lies inside the image with a `m`-pixel margin.
-#[inline]
+#[inline(always)]
 fn inside(img: &GrayImage, x: f32, y: f32, m: f32) -> bool {
     x >= m && y >= m && x < img.width as f32 - 1.0 - m && y < img.height as f32 - 1.0 - m
 }
 
+#[inline(always)]
 fn make_template<const W: usize>(
     img: &GrayImage,
     x: f32,
@@ -190,7 +191,7 @@ fn make_template<const W: usize>(
 
 /// The Gauss–Newton right-hand side Σ e·∇T over the window's rows, one accumulator per
 /// column (so the compiler vectorises across columns), summed at the end.
-#[inline]
+#[inline(always)]
 fn gradient_sums<const W: usize>(win: &Rows<W>, tpl: &Template<W>, rows: usize) -> (f32, f32) {
     let (mut ax, mut ay) = ([0f32; W], [0f32; W]);
     for j in 0..rows {
@@ -213,6 +214,37 @@ pub fn track_one(
     guess: [f32; 2],
     k: &KltParams,
 ) -> Option<([f32; 2], f32)> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { track_one_avx2(prev, cur, p, guess, k) };
+    }
+    track_one_any(prev, cur, p, guess, k)
+}
+
+/// [`track_one_any`] compiled for AVX2: the window rows (12 floats) take one 8-wide and one
+/// 4-wide operation instead of three 4-wide ones. The same operations in the same order, so
+/// the same results to the bit (no fused multiply–add: Rust never contracts).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn track_one_avx2(
+    prev: &Pyramid,
+    cur: &Pyramid,
+    p: [f32; 2],
+    guess: [f32; 2],
+    k: &KltParams,
+) -> Option<([f32; 2], f32)> {
+    track_one_any(prev, cur, p, guess, k)
+}
+
+#[inline(always)]
+fn track_one_any(
+    prev: &Pyramid,
+    cur: &Pyramid,
+    p: [f32; 2],
+    guess: [f32; 2],
+    k: &KltParams,
+) -> Option<([f32; 2], f32)> {
     // The narrowest padded row that holds the window: 12 columns for the default 11.
     match 2 * k.half_window.clamp(1, MAX_HALF) + 1 {
         ..=12 => track_one_w::<12>(prev, cur, p, guess, k),
@@ -221,6 +253,7 @@ pub fn track_one(
     }
 }
 
+#[inline(always)]
 fn track_one_w<const W: usize>(
     prev: &Pyramid,
     cur: &Pyramid,
@@ -381,6 +414,45 @@ mod tests {
             }
         }
         assert!(n >= 18, "only {n} of 20 tracked");
+    }
+
+    #[test]
+    fn the_avx2_build_tracks_to_the_bit_as_the_portable_one() {
+        // Results must not depend on the CPU the bench runs on (determinism: same scene and
+        // seed, same figures), so the AVX2 copy may only be faster. Windows near the border
+        // take the clamped path, the rest the row sweeps.
+        let (w, h) = (320, 240);
+        let (a, b) = (pattern(w, h, 0.0, 0.0), pattern(w, h, 3.3, -2.1));
+        let (mut pa, mut pb) = (Pyramid::new(4), Pyramid::new(4));
+        pa.build(&a.view());
+        pb.build(&b.view());
+        let mut n = 0;
+        for i in 0..16 {
+            for j in 0..12 {
+                let p = [4.0 + 20.0 * i as f32 + 0.37, 3.0 + 20.0 * j as f32 + 0.61];
+                for k in [
+                    KltParams::default(),
+                    KltParams {
+                        half_window: 7,
+                        ..Default::default()
+                    },
+                ] {
+                    let fast = track_one(&pa, &pb, p, p, &k);
+                    let portable = track_one_any(&pa, &pb, p, p, &k);
+                    let bits = |r: Option<([f32; 2], f32)>| {
+                        r.map(|(q, e)| (q[0].to_bits(), q[1].to_bits(), e.to_bits()))
+                    };
+                    assert_eq!(
+                        bits(fast),
+                        bits(portable),
+                        "at {p:?}, half window {}",
+                        k.half_window
+                    );
+                    n += usize::from(fast.is_some());
+                }
+            }
+        }
+        assert!(n > 300, "only {n} tracked");
     }
 
     #[test]
