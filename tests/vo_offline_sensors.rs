@@ -21,20 +21,25 @@ fn vo_args(seq: &std::path::Path, out: PathBuf, sensors: bool) -> VoArgs {
     }
 }
 
+/// `frames` frames of `scenes/NAME.toml` from `start` s, written as a sequence to `out`.
+fn render_scene(name: &str, frames: u32, start: f64, out: &std::path::Path) {
+    render(&RenderArgs {
+        scene: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("scenes/{name}.toml")),
+        out: out.to_path_buf(),
+        frames: Some(frames),
+        at: None,
+        start,
+        quiet: true,
+    })
+    .unwrap();
+}
+
 #[test]
 fn a_rendered_take_off_is_placed_in_metres_with_its_imu_and_rangefinder() {
     let dir = tempfile::tempdir().unwrap();
     let seq = dir.path().join("seq");
     // office_hover's take-off: 4 s, climbing to 1.2 m.
-    render(&RenderArgs {
-        scene: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml"),
-        out: seq.clone(),
-        frames: Some(120),
-        at: None,
-        start: 0.0,
-        quiet: true,
-    })
-    .unwrap();
+    render_scene("office_hover", 120, 0.0, &seq);
 
     let with = evaluate(&vo_args(&seq, dir.path().join("with"), true)).unwrap();
     let vo = &with.metrics["vo"];
@@ -57,15 +62,7 @@ fn a_rendered_take_off_is_placed_in_metres_with_its_imu_and_rangefinder() {
 fn asking_for_sensors_a_sequence_lacks_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let seq = dir.path().join("seq");
-    render(&RenderArgs {
-        scene: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/office_hover.toml"),
-        out: seq.clone(),
-        frames: Some(3),
-        at: None,
-        start: 2.0,
-        quiet: true,
-    })
-    .unwrap();
+    render_scene("office_hover", 3, 2.0, &seq);
     std::fs::remove_dir_all(seq.join("mav0/range0")).unwrap();
     let mut args = vo_args(&seq, dir.path().join("out"), false);
     args.rangefinder = true;
@@ -105,15 +102,7 @@ fn asking_for_sensors_a_sequence_lacks_is_a_clear_error() {
 fn office_tour_flown_offline_lands_within_one_percent_of_its_distance() {
     let dir = tempfile::tempdir().unwrap();
     let seq = dir.path().join("seq");
-    render(&RenderArgs {
-        scene: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/office_tour.toml"),
-        out: seq.clone(),
-        frames: Some(2250),
-        at: None,
-        start: 0.0,
-        quiet: true,
-    })
-    .unwrap();
+    render_scene("office_tour", 2250, 0.0, &seq);
     let run = evaluate(&vo_args(&seq, dir.path().join("vo"), true)).unwrap();
     let vo = &run.metrics["vo"];
     assert_eq!(vo["scale"], "metric", "{vo}");

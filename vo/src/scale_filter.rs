@@ -503,19 +503,31 @@ mod tests {
         }
     }
 
+    /// A 90° yaw on the spot over 0.5–1.5 s (rad/s)…
+    fn quarter_turn(t: f64) -> f64 {
+        if (0.5..1.5).contains(&t) {
+            std::f64::consts::FRAC_PI_2
+        } else {
+            0.0
+        }
+    }
+
+    /// …that leaves the map a third larger in its units (metres per unit).
+    fn unit_after_turn(t: f64) -> f64 {
+        if t < 1.0 { 0.30 } else { 0.40 }
+    }
+
     #[test]
     fn a_map_rescaled_by_a_turn_is_relearned_at_the_next_legs_start() {
         // A 90° yaw on the spot (0.5–1.5 s) leaves the map a third larger in its units: the
         // next leg (from 2 s) must read the new scale, the one before the old.
-        let unit = |t: f64| if t < 1.0 { 0.30 } else { 0.40 };
-        let yaw = |t: f64| {
-            if (0.5..1.5).contains(&t) {
-                std::f64::consts::FRAC_PI_2
-            } else {
-                0.0
-            }
-        };
-        let (f, _) = fly(leg(2.0), yaw, unit, (0.2, 1.0, 0.03), 4.5);
+        let (f, _) = fly(
+            leg(2.0),
+            quarter_turn,
+            unit_after_turn,
+            (0.2, 1.0, 0.03),
+            4.5,
+        );
         let (m, rel) = f.scale().expect("started");
         assert!((m / 0.40 - 1.0).abs() < 0.03, "{m} ± {rel}");
         assert!((m / 0.40).ln().abs() < 3.0 * rel, "{m} ± {rel}");
@@ -527,15 +539,14 @@ mod tests {
         // steps are placed at the old scale, a quarter short, until its start teaches the
         // filter the new one (slowly: a map of distant points, each frame's displacement
         // doubtful). What it learns then re-places those steps too.
-        let unit = |t: f64| if t < 1.0 { 0.30 } else { 0.40 };
-        let yaw = |t: f64| {
-            if (0.5..1.5).contains(&t) {
-                std::f64::consts::FRAC_PI_2
-            } else {
-                0.0
-            }
-        };
-        let (f, _, out) = fly_output(leg(2.0), yaw, unit, (0.2, 1.0, 0.03), 4.5, 5.0);
+        let (f, _, out) = fly_output(
+            leg(2.0),
+            quarter_turn,
+            unit_after_turn,
+            (0.2, 1.0, 0.03),
+            4.5,
+            5.0,
+        );
         let (err, unfixed) = (out.fixed - out.truth, out.unfixed - out.truth);
         assert!(out.truth > 0.7, "{}", out.truth);
         assert!(unfixed.abs() > 0.01, "{unfixed}");
