@@ -174,9 +174,7 @@ impl ScaleFilter {
         self.p[(3, 3)] = rel * rel;
         self.start_rel = rel;
         self.started = true;
-        self.out_var = Matrix3::zeros();
-        self.out_cross = SMatrix::zeros();
-        self.out_fix = Vector3::zeros();
+        self.restart_output();
     }
 
     /// The metres of a camera displacement of `d_map` units at the scale in use, and the
