@@ -1,5 +1,6 @@
 //! Speed of the pipeline on 640×480 frames of the synthetic room, one core:
-//! `cargo run --release -p vo --example bench_synthetic [FRAMES] [REPS] [klt|orb]`. Frames are rendered first,
+//! `cargo run --release -p vo --example bench_synthetic [FRAMES] [REPS] [klt|orb] [THREADS]`
+//! (KLT's threads, default 1: one core). Frames are rendered first,
 //! only `Vo::process` is timed (per frame, the fastest of REPS identical passes). Prints mean / median / p99 ms per frame and the Sim(3) ATE.
 
 #[path = "../tests/common/room.rs"]
@@ -41,12 +42,16 @@ fn main() {
         Some("orb") => vo::Frontend::Orb,
         Some(o) => panic!("frontend {o}: expected klt or orb"),
     };
+    let threads: usize = std::env::args()
+        .nth(4)
+        .map_or(1, |a| a.parse().expect("THREADS: a count"));
     let mut ms = vec![f64::MAX; n];
     let (mut est, mut gt) = (Vec::new(), Vec::new());
     for rep in 0..reps {
         let cam = CameraIntrinsics::pinhole(w, h, f, f, w as f64 / 2.0, h as f64 / 2.0);
         let mut cfg = VoConfig::new(cam);
         cfg.frontend = frontend;
+        cfg.klt.threads = threads;
         let mut vo = Vo::new(cfg).unwrap();
         for (i, img) in frames.iter().enumerate() {
             let input = FrameInput {

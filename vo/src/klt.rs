@@ -30,6 +30,10 @@ pub struct KltParams {
     pub max_residual: f32,
     /// Minimum eigenvalue of the window's structure tensor per pixel (trackability).
     pub min_eig: f32,
+    /// Threads that share a frame's tracks (each track is followed on its own, so the result
+    /// is the same for any count). In the closed loop the VO runs while the renderer's
+    /// threads wait for the next capture, so a second core would otherwise idle.
+    pub threads: usize,
 }
 
 impl Default for KltParams {
@@ -41,9 +45,20 @@ impl Default for KltParams {
             fb_threshold: 1.0,
             max_residual: 30.0,
             min_eig: 0.2,
+            threads: default_threads(),
         }
     }
 }
+
+/// Two threads where the machine has two cores or more (tracking a few hundred windows gains
+/// little from more, and a spawn costs tens of µs).
+fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get().min(2))
+}
+
+/// Fewer tracks than this are followed on the calling thread alone: below it a spawn costs
+/// more than half the tracking.
+const PARALLEL_FROM: usize = 32;
 
 /// Rows of a window, each padded from the window's side to `W` columns: every row is whole
 /// vectors, so the Gauss–Newton sums vectorise (one accumulator per column, added at the end).
@@ -356,18 +371,43 @@ pub fn track(
     k: &KltParams,
     out: &mut Vec<Option<[f32; 2]>>,
 ) {
-    out.clear();
-    for (p, g) in pts.iter().zip(guess) {
-        let r = track_one(prev, cur, *p, *g, k).and_then(|(q, res)| {
+    let one = |p: [f32; 2], g: [f32; 2]| {
+        track_one(prev, cur, p, g, k).and_then(|(q, res)| {
             if res > k.max_residual {
                 return None;
             }
-            let (b, _) = track_one(cur, prev, q, *p, k)?;
+            let (b, _) = track_one(cur, prev, q, p, k)?;
             let e2 = (b[0] - p[0]).powi(2) + (b[1] - p[1]).powi(2);
             (e2 <= k.fb_threshold * k.fb_threshold).then_some(q)
-        });
-        out.push(r);
+        })
+    };
+    let run = |out: &mut [Option<[f32; 2]>], pts: &[[f32; 2]], guess: &[[f32; 2]]| {
+        for ((o, p), g) in out.iter_mut().zip(pts).zip(guess) {
+            *o = one(*p, *g);
+        }
+    };
+    let n = pts.len().min(guess.len());
+    out.clear();
+    out.resize(n, None);
+    let threads = k.threads.clamp(1, n.div_ceil(PARALLEL_FROM).max(1));
+    if threads == 1 {
+        return run(out, pts, guess);
     }
+    // Contiguous chunks, the calling thread taking the first.
+    let chunk = n.div_ceil(threads);
+    std::thread::scope(|s| {
+        let mut parts = out
+            .chunks_mut(chunk)
+            .zip(pts.chunks(chunk))
+            .zip(guess.chunks(chunk));
+        let first = parts.next();
+        for ((o, p), g) in parts {
+            s.spawn(move || run(o, p, g));
+        }
+        if let Some(((o, p), g)) = first {
+            run(o, p, g);
+        }
+    });
 }
 
 #[cfg(test)]
@@ -414,6 +454,39 @@ mod tests {
             }
         }
         assert!(n >= 18, "only {n} of 20 tracked");
+    }
+
+    #[test]
+    fn any_thread_count_tracks_the_same_to_the_bit() {
+        let (w, h) = (320, 240);
+        let a = pattern(w, h, 0.0, 0.0);
+        let b = pattern(w, h, 3.3, -1.9);
+        let (mut pa, mut pb) = (Pyramid::new(4), Pyramid::new(4));
+        pa.build(&a.view());
+        pb.build(&b.view());
+        // Some near the border, which fail: the chunks must keep each result in its place.
+        let pts: Vec<[f32; 2]> = (0..157)
+            .map(|i| [2.0 + (i * 37 % 316) as f32, 2.0 + (i * 53 % 236) as f32])
+            .collect();
+        let track_with = |threads| {
+            let mut out = Vec::new();
+            let k = KltParams {
+                threads,
+                ..KltParams::default()
+            };
+            track(&pa, &pb, &pts, &pts, &k, &mut out);
+            out
+        };
+        let one = track_with(1);
+        assert_eq!(one.len(), pts.len());
+        assert!(one.iter().filter(|q| q.is_some()).count() > 100);
+        assert!(one.iter().any(|q| q.is_none()));
+        for threads in [2, 3, 8] {
+            let bits = |v: &[Option<[f32; 2]>]| -> Vec<Option<[u32; 2]>> {
+                v.iter().map(|q| q.map(|q| q.map(f32::to_bits))).collect()
+            };
+            assert_eq!(bits(&track_with(threads)), bits(&one), "{threads} threads");
+        }
     }
 
     #[test]
