@@ -78,7 +78,8 @@ impl Sample {
     }
 
     /// What was spent from `start` to `self`. Threads that began in between count from zero;
-    /// threads that ended in between are in `other` (the process total keeps them).
+    /// threads that ended in between are in `other` (the process total keeps them): the VO's
+    /// KLT helper (`vo-track`), which lives for one frame's tracking, is one.
     pub fn since(&self, start: &Sample) -> Split {
         let mut by_role: BTreeMap<&'static str, f64> = BTreeMap::new();
         for &(tid, role, cpu) in &self.threads {

@@ -202,7 +202,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     m.insert("loop_realtime_factor".into(), json!(rtf));
     // Where a loop second goes, in CPU: lavapipe's threads shade beside the loop on the same
     // two cores, so per-frame wall timers would hide the renderer's cost. The VO runs on the
-    // loop thread: its timed share is taken out of that thread's time.
+    // loop thread: its timed share is taken out of that thread's time (the KLT tracking's
+    // helper thread lives for one frame's tracking only, so its CPU is under `other`).
     if let Some(cpu) = t["cpu_ms_per_sim_s"].as_object() {
         let vo_ms = if sim_time > 0.0 {
             vo * frames / sim_time

@@ -402,7 +402,12 @@ pub fn track(
             .zip(guess.chunks(chunk));
         let first = parts.next();
         for ((o, p), g) in parts {
-            s.spawn(move || run(o, p, g));
+            // Named, so a profile tells it apart (as `thread::scope`'s own spawn, it panics
+            // only where the system can make no thread at all).
+            std::thread::Builder::new()
+                .name("vo-track".into())
+                .spawn_scoped(s, move || run(o, p, g))
+                .expect("the system refused a thread for KLT tracking");
         }
         if let Some(((o, p), g)) = first {
             run(o, p, g);
