@@ -381,36 +381,41 @@ pub fn track(
             (e2 <= k.fb_threshold * k.fb_threshold).then_some(q)
         })
     };
-    let run = |out: &mut [Option<[f32; 2]>], pts: &[[f32; 2]], guess: &[[f32; 2]]| {
-        for ((o, p), g) in out.iter_mut().zip(pts).zip(guess) {
-            *o = one(*p, *g);
-        }
-    };
     let n = pts.len().min(guess.len());
     out.clear();
-    out.resize(n, None);
     let threads = k.threads.clamp(1, n.div_ceil(PARALLEL_FROM).max(1));
     if threads == 1 {
-        return run(out, pts, guess);
+        out.extend(pts.iter().zip(guess).map(|(p, g)| one(*p, *g)));
+        return;
     }
-    // Contiguous chunks, the calling thread taking the first.
-    let chunk = n.div_ceil(threads);
+    // Interleaved, thread t taking every track i with i % threads == t: the tracks are in age
+    // order and cost differs with age and place, so contiguous chunks would be uneven.
+    out.resize(n, None);
+    let every = |t: usize| -> Vec<Option<[f32; 2]>> {
+        (t..n)
+            .step_by(threads)
+            .map(|i| one(pts[i], guess[i]))
+            .collect()
+    };
     std::thread::scope(|s| {
-        let mut parts = out
-            .chunks_mut(chunk)
-            .zip(pts.chunks(chunk))
-            .zip(guess.chunks(chunk));
-        let first = parts.next();
-        for ((o, p), g) in parts {
-            // Named, so a profile tells it apart (as `thread::scope`'s own spawn, it panics
-            // only where the system can make no thread at all).
-            std::thread::Builder::new()
-                .name("vo-track".into())
-                .spawn_scoped(s, move || run(o, p, g))
-                .expect("the system refused a thread for KLT tracking");
+        let helpers: Vec<_> = (1..threads)
+            .map(|t| {
+                // Named, so a profile tells it apart (as `thread::scope`'s own spawn, it
+                // panics only where the system can make no thread at all).
+                std::thread::Builder::new()
+                    .name("vo-track".into())
+                    .spawn_scoped(s, move || every(t))
+                    .expect("the system refused a thread for KLT tracking")
+            })
+            .collect();
+        for i in (0..n).step_by(threads) {
+            out[i] = one(pts[i], guess[i]);
         }
-        if let Some(((o, p), g)) = first {
-            run(o, p, g);
+        for (t, h) in (1..).zip(helpers) {
+            let got = h.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+            for (j, q) in got.into_iter().enumerate() {
+                out[t + j * threads] = q;
+            }
         }
     });
 }
