@@ -109,7 +109,13 @@ pub struct Recording {
     /// The flight controller's belief (LOCAL_POSITION_NED, converted), by its own time stamp.
     pub ekf: Vec<(f64, Vector3<f64>)>,
     pub vo_ms: Vec<f64>,
+    /// Wall ms the loop thread spent on each frame's rendering (submit and the wait for it).
     pub render_ms: Vec<f64>,
+    /// Wall ms from each rendered frame's capture to its VO's start: the image rendering
+    /// beside the lockstep, which steps on to the estimate's due time (the VO starts at the
+    /// later of the two). A frame's wall time is this, its VO, and the lockstep from the VO's
+    /// end to the next capture.
+    pub capture_to_vo_ms: Vec<f64>,
     pub events: Vec<(f64, String)>,
     /// First contact with a wall, box or pillar: (sim time, what).
     pub collision: Option<(f64, String)>,
@@ -933,6 +939,7 @@ impl CameraInLoop {
             velocity,
             rendering,
             render_ms: started.elapsed().as_secs_f64() * 1e3,
+            submitted: started,
         });
         Ok(())
     }
@@ -960,6 +967,8 @@ impl CameraInLoop {
             self.last.clear();
             self.last.extend_from_slice(frame.gray);
             render_ms += started.elapsed().as_secs_f64() * 1e3;
+            rec.capture_to_vo_ms
+                .push(f.submitted.elapsed().as_secs_f64() * 1e3);
         }
         rec.render_ms.push(render_ms);
         let told = crate::faults::told_camera(&self.model, &self.faults, f.t_us as f64 * 1e-6);
@@ -1020,6 +1029,8 @@ struct InFlight {
     rendering: bool,
     /// Wall ms spent submitting.
     render_ms: f64,
+    /// When it was captured (wall): the start of its `capture_to_vo_ms`.
+    submitted: Instant,
 }
 
 /// The VO's estimate for the frame captured at `t_us`.

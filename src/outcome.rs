@@ -155,6 +155,8 @@ fn write_outputs(
     }));
     let (vo_mean, vo_p99) = mean_p99(&rec.vo_ms);
     let (render_mean, _) = mean_p99(&rec.render_ms);
+    let (to_vo_mean, _) = mean_p99(&rec.capture_to_vo_ms);
+    let loop_wall_s = rec.wall_s - rec.setup_s;
 
     // The verdict.
     let p = &scene.pass;
@@ -336,6 +338,10 @@ fn write_outputs(
             "vo_ms_per_frame_mean": vo_mean,
             "vo_ms_per_frame_p99": vo_p99,
             "render_ms_per_frame_mean": render_mean,
+            "capture_to_vo_ms_mean": (!rec.capture_to_vo_ms.is_empty()).then_some(to_vo_mean),
+            // The loop's wall time per camera frame (set-up left out).
+            "frame_period_wall_ms": (!rec.vo_ms.is_empty() && loop_wall_s > 0.0)
+                .then(|| loop_wall_s * 1e3 / rec.vo_ms.len() as f64),
             "setup_s": rec.setup_s,
             "loop_realtime_factor": loop_realtime_factor(rec),
             "cpu_ms_per_sim_s": rec.cpu.as_ref().filter(|_| rec.sim_time > 0.0).map(|c| {

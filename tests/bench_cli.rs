@@ -59,6 +59,26 @@ fn bench_writes_every_figure_with_the_peer_beside_ours() {
             "{v:#}"
         );
     }
+    // The loop's wall time per camera frame, split along its critical path: the parts add up
+    // to the period, and the period is what the real-time factor says (30 frames a second).
+    let w = &v["loop_frame_wall_ms"];
+    let part = |k: &str| {
+        w[k].as_f64()
+            .unwrap_or_else(|| panic!("loop_frame_wall_ms.{k} missing: {v:#}"))
+    };
+    let period = part("period");
+    assert!(part("capture_to_vo") > 0.0 && part("vo") > 0.0, "{v:#}");
+    let sum = part("capture_to_vo") + part("vo") + part("vo_to_next_capture");
+    assert!(
+        (sum - period).abs() < 1e-6 * period,
+        "{sum} against {period}: {v:#}"
+    );
+    let rtf = v["loop_realtime_factor"].as_f64().unwrap();
+    let implied = 1e3 / (30.0 * rtf);
+    assert!(
+        (period / implied - 1.0).abs() < 0.1,
+        "{period} ms per frame, {rtf}× real time: {v:#}"
+    );
     assert!(v["adapter"].as_str().is_some_and(|a| !a.is_empty()));
     // On these 40 frames ORB may not yet have a map to score (null); the key must be there.
     assert!(

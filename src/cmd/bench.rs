@@ -200,6 +200,24 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let frames = o.metrics["vo"]["frames"].as_f64().unwrap_or(0.0);
     let vo = t["vo_ms_per_frame_mean"].as_f64().unwrap_or(0.0);
     m.insert("loop_realtime_factor".into(), json!(rtf));
+    // The loop's critical path per camera frame, in wall time: from the capture to the VO's
+    // start (the image rendering on every core, the lockstep stepping to the estimate's due
+    // time beside it), the VO, then the lockstep from the VO's end to the next capture, which
+    // depends on the estimate the flight controller got. 10× real time at 30 frames per
+    // second is 3.33 ms for all three.
+    let period = t["frame_period_wall_ms"].as_f64();
+    let to_vo = t["capture_to_vo_ms_mean"].as_f64();
+    if let (Some(period), Some(to_vo)) = (period, to_vo) {
+        m.insert(
+            "loop_frame_wall_ms".into(),
+            json!({
+                "period": period,
+                "capture_to_vo": to_vo,
+                "vo": vo,
+                "vo_to_next_capture": (period - to_vo - vo).max(0.0),
+            }),
+        );
+    }
     // Where a loop second goes, in CPU: lavapipe's threads shade beside the loop on the same
     // two cores, so per-frame wall timers would hide the renderer's cost. The VO runs on the
     // loop thread: its timed share is taken out of that thread's time (the KLT tracking's
@@ -314,6 +332,17 @@ fn table(v: &Value) -> String {
         "closed loop           {:>8} × real time (office_hover, set-up left out)\n",
         f("loop_realtime_factor"),
     );
+    let w = &v["loop_frame_wall_ms"];
+    if let Some(period) = w["period"].as_f64() {
+        let g = |k: &str| w[k].as_f64().unwrap_or(0.0);
+        s += &format!(
+            "      wall per frame {period:.2} ms: capture to VO start {:.2} (the image renders \
+             beside the lockstep), VO {:.2}, lockstep to the next capture {:.2}\n",
+            g("capture_to_vo"),
+            g("vo"),
+            g("vo_to_next_capture"),
+        );
+    }
     if let Some(cpu) = v["loop_cpu_ms_per_sim_s"].as_object() {
         let parts: Vec<String> = LOOP_CPU_PARTS
             .iter()
