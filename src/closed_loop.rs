@@ -451,7 +451,7 @@ fn fly_inner(
                 NavSource::Vo => {
                     let cam = camera.as_mut().expect("camera in the loop with --nav vo");
                     // A frame still in the renderer is finished first (never later than due).
-                    if let Some(done) = cam.finish(rec)? {
+                    if let Some(done) = finish_frame(cam, &mut backend, rec)? {
                         offer.take(done, rec, &mut pending);
                     }
                     let world_from_body =
@@ -472,7 +472,7 @@ fn fly_inner(
         // works on it meanwhile, beside the physics; delivery times are the same either way.
         if let Some(cam) = camera.as_mut()
             && cam.due(t_us, latency_us)
-            && let Some(done) = cam.finish(rec)?
+            && let Some(done) = finish_frame(cam, &mut backend, rec)?
         {
             offer.take(done, rec, &mut pending);
         }
@@ -674,6 +674,20 @@ fn record_telemetry(rec: &mut Recording, ev: Telemetry, t: f64) {
         }
         _ => {}
     }
+}
+
+/// Finish the frame in flight (the VO runs on it) with the lockstep told the bench is busy
+/// meanwhile: the physics child, which spins on the mailbox after each reply, sleeps instead,
+/// leaving both cores to the VO's threads.
+fn finish_frame(
+    cam: &mut CameraInLoop,
+    backend: &mut SitlJsonBackend,
+    rec: &mut Recording,
+) -> Result<Option<Estimated>> {
+    backend.quad_mut().set_busy(true);
+    let done = cam.finish(rec);
+    backend.quad_mut().set_busy(false);
+    done
 }
 
 /// The camera and the VO riding on the drone: renders each frame from the pose at capture

@@ -9,7 +9,8 @@ pipe with its "sleeping" flag raised; the sender then writes one wake-up byte to
 Each sleep lasts at most 1 ms (a flag raised just as the other side looked can be missed).
 
 Mailbox layout (bytes): 0 u32 request seq (bench), 64 u32 reply seq (child), 128 u32 child
-sleeping, 192 u32 bench sleeping, 256 request, 512 reply.
+sleeping, 192 u32 bench sleeping, 256 request, 512 reply, 768 u32 bench busy (no spinning
+while set: the bench's next request will be long in coming).
 
 Handshake (bench -> child): b"VOPH", u32 version, u32 xml_len, xml (MJCF, UTF-8).
 Handshake (child -> bench): b"VOPH", u32 version, u32 ngeom, u32 nbody, u32 nsensordata,
@@ -116,8 +117,8 @@ def main():
     step = mujoco.mj_step
 
     shm = mmap.mmap(int(os.environ["VOBENCH_PHYSICS_SHM_FD"]), 4096)
-    words = memoryview(shm).cast("I")  # u32 view: [0] req seq, [16] rep seq, [32], [48] flags
-    REQ_SEQ, REP_SEQ, CHILD_SLEEPING, BENCH_SLEEPING = 0, 16, 32, 48
+    words = memoryview(shm).cast("I")  # u32 view: [0] req seq, [16] rep seq, [32], [48], [192] flags
+    REQ_SEQ, REP_SEQ, CHILD_SLEEPING, BENCH_SLEEPING, BENCH_BUSY = 0, 16, 32, 48, 192
     req = np.frombuffer(shm, dtype=np.uint8, count=REQ_SIZE, offset=256)
     req_u32 = req[0:8].view(np.uint32)
     req_f64 = req[8:].view(np.float64)  # dt (or the first SET_STATE value), ctrl, xfrc, pad
@@ -138,7 +139,8 @@ def main():
         # Wait for the next request: spin, then sleep on stdin with our flag raised.
         if words[REQ_SEQ] == seq:
             until = clock() + spin_s
-            while words[REQ_SEQ] == seq and clock() < until:
+            # Not while the bench says it is busy: the core is the VO's.
+            while words[REQ_SEQ] == seq and clock() < until and not words[BENCH_BUSY]:
                 yield_now()
             if words[REQ_SEQ] == seq:
                 words[CHILD_SLEEPING] = 1

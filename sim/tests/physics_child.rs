@@ -202,3 +202,62 @@ fn the_sleeping_hand_over_is_woken_and_flies_the_same_as_the_spinning_one() {
     }
     assert_eq!(asleep, spinning);
 }
+
+/// While the bench says it is busy (the loop's VO runs on both cores), the child sleeps
+/// instead of spinning on the mailbox after its reply, so it leaves the core alone; the next
+/// request still wakes it, and the flight is the same as without the hint.
+#[test]
+fn a_busy_bench_leaves_the_child_asleep_and_it_still_answers() {
+    use sim::physics::{PhysicsOptions, Pose, Quad};
+    if !cfg!(target_arch = "x86_64") {
+        return; // the child spins only where the bench does (x86's ordered stores)
+    }
+    // The child's time on a CPU, from its main thread's scheduler statistics (ns).
+    let on_cpu = |pid: u32| -> f64 {
+        let s = std::fs::read_to_string(format!("/proc/{pid}/schedstat")).unwrap();
+        s.split_whitespace().next().unwrap().parse::<f64>().unwrap() * 1e-9
+    };
+    let s = room("", "");
+    let fly = |hint: bool| {
+        let opts = PhysicsOptions {
+            start: Some(Pose::level(nalgebra::Vector3::new(0.0, 0.0, 1.5), 0.0)),
+            child: ChildOptions {
+                // Long enough that a spinning child is still spinning when we look.
+                spin: Duration::from_secs(5),
+                ..ChildOptions::default()
+            },
+            ..PhysicsOptions::default()
+        };
+        let mut q = Quad::for_scenario(&s, &opts).unwrap();
+        let h = q.hover_pwm();
+        q.motors_mut().settle([h; 4]);
+        let mut path = Vec::new();
+        let mut idle_cpu = Vec::new();
+        for i in 0..40 {
+            let pwm = h + if i % 20 < 10 { 40.0 } else { -40.0 };
+            q.set_busy(false);
+            path.push(q.step([pwm; 4], FRAME_US).unwrap().position);
+            if i % 10 == 9 {
+                // The bench is away for 200 ms, as the VO would be for a millisecond.
+                q.set_busy(hint);
+                let before = on_cpu(q.child_pid());
+                std::thread::sleep(Duration::from_millis(200));
+                idle_cpu.push(on_cpu(q.child_pid()) - before);
+            }
+        }
+        (path, idle_cpu)
+    };
+    let (told, told_cpu) = fly(true);
+    let (untold, untold_cpu) = fly(false);
+    assert_eq!(told, untold, "the hint changed the flight");
+    for (a, b) in told_cpu.iter().zip(&untold_cpu) {
+        assert!(
+            *a < 0.01,
+            "told the bench is busy, the child still ran {a} s of 0.2"
+        );
+        assert!(
+            *b > 0.03,
+            "a spinning child ran only {b} s of 0.2: the check cannot fail"
+        );
+    }
+}

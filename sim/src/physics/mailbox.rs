@@ -11,7 +11,13 @@
 //! Layout (offsets in bytes, little-endian, each counter on its own cache line):
 //! `0` u32 request sequence (bench writes), `64` u32 reply sequence (child writes),
 //! `128` u32 child sleeping, `192` u32 bench sleeping, `256` the request
-//! ([`REQ_SIZE`]), `512` the reply ([`REP_SIZE`]). `physics.py` maps the same page.
+//! ([`REQ_SIZE`]), `512` the reply ([`REP_SIZE`]), `768` u32 bench busy. `physics.py` maps
+//! the same page.
+//!
+//! "Bench busy" says the next request will be long in coming (the VO runs, on both cores):
+//! the child stops spinning and sleeps, so the core goes to the VO's threads instead of a
+//! spinner's `sched_yield`; the next request wakes it with a byte. In the loop this took a
+//! frame's VO from 0.77 to 0.64 ms (office_hover, 2 cores).
 //!
 //! A flag raised just as the other side looked can be missed (Python has no memory fence);
 //! each sleep therefore lasts at most [`SLEEP_SLICE`], after which the sleeper looks again.
@@ -32,6 +38,7 @@ const CHILD_SLEEPING: usize = 128;
 const BENCH_SLEEPING: usize = 192;
 const REQ: usize = 256;
 const REP: usize = 512;
+const BENCH_BUSY: usize = 768;
 
 /// The longest a sleeper waits before it looks at the mailbox again.
 pub const SLEEP_SLICE: Duration = Duration::from_millis(1);
@@ -142,6 +149,13 @@ impl Mailbox {
         true
     }
 
+    /// Say whether the bench will be slow to send its next requests (the child then sleeps
+    /// at once after each reply instead of spinning).
+    pub fn set_bench_busy(&self, busy: bool) {
+        self.word(BENCH_BUSY)
+            .store(u32::from(busy), Ordering::Relaxed);
+    }
+
     /// Say whether the bench is about to sleep (the child then writes a wake-up byte).
     pub fn set_bench_sleeping(&self, sleeping: bool) {
         self.word(BENCH_SLEEPING)
@@ -183,5 +197,12 @@ mod tests {
         assert!(m.reply(1, &mut out));
         assert_eq!(out[0], 9);
         assert!(m.post(&req, 2), "the child said it sleeps");
+        m.set_bench_busy(true);
+        // SAFETY: reading the mapping we own, at the layout's offset (physics.py's word 192).
+        assert_eq!(unsafe { *(m.ptr.add(BENCH_BUSY) as *const u32) }, 1);
+        assert_eq!(BENCH_BUSY / 4, 192);
+        m.set_bench_busy(false);
+        // SAFETY: as above.
+        assert_eq!(unsafe { *(m.ptr.add(BENCH_BUSY) as *const u32) }, 0);
     }
 }

@@ -316,6 +316,12 @@ impl Quad {
     pub fn handovers(&self) -> super::Handovers {
         self.client.handovers()
     }
+
+    /// See [`PhysicsClient::set_busy`]: the bench needs the cores for a while (the VO), so
+    /// the lockstep stops spinning.
+    pub fn set_busy(&mut self, busy: bool) {
+        self.client.set_busy(busy);
+    }
 }
 
 /// The figures of [`bench_physics`].
