@@ -163,25 +163,32 @@ fn the_handshake_reports_mujoco_4() {
     assert_eq!(hello.ngeom as usize, world.solids.len() + 6);
 }
 
+/// A quad at 1.5 m in `scene` whose child spins `spin` before it sleeps, its motors settled
+/// at hover; and the hover PWM.
+fn settled_quad(scene: &scenes::Scenario, spin: Duration) -> (sim::physics::Quad, f64) {
+    use sim::physics::{PhysicsOptions, Pose, Quad};
+    let opts = PhysicsOptions {
+        start: Some(Pose::level(nalgebra::Vector3::new(0.0, 0.0, 1.5), 0.0)),
+        child: ChildOptions {
+            spin,
+            ..ChildOptions::default()
+        },
+        ..PhysicsOptions::default()
+    };
+    let mut q = Quad::for_scenario(scene, &opts).unwrap();
+    let h = q.hover_pwm();
+    q.motors_mut().settle([h; 4]);
+    (q, h)
+}
+
 /// Both ways a reply can reach the bench (spinning on the shared page, or asleep on the pipe
 /// and woken by a byte) give the same flight, and the sleeping way is really woken: its sleep
 /// slices seldom run out (were the wake-up byte lost, every one would).
 #[test]
 fn the_sleeping_hand_over_is_woken_and_flies_the_same_as_the_spinning_one() {
-    use sim::physics::{PhysicsOptions, Pose, Quad};
     let s = room("", "");
     let fly = |spin: Duration| {
-        let opts = PhysicsOptions {
-            start: Some(Pose::level(nalgebra::Vector3::new(0.0, 0.0, 1.5), 0.0)),
-            child: ChildOptions {
-                spin,
-                ..ChildOptions::default()
-            },
-            ..PhysicsOptions::default()
-        };
-        let mut q = Quad::for_scenario(&s, &opts).unwrap();
-        let h = q.hover_pwm();
-        q.motors_mut().settle([h; 4]);
+        let (mut q, h) = settled_quad(&s, spin);
         let mut path = Vec::new();
         for i in 0..400 {
             let pwm = h + if i % 100 < 50 { 40.0 } else { -40.0 };
@@ -208,7 +215,6 @@ fn the_sleeping_hand_over_is_woken_and_flies_the_same_as_the_spinning_one() {
 /// request still wakes it, and the flight is the same as without the hint.
 #[test]
 fn a_busy_bench_leaves_the_child_asleep_and_it_still_answers() {
-    use sim::physics::{PhysicsOptions, Pose, Quad};
     if !cfg!(target_arch = "x86_64") {
         return; // the child spins only where the bench does (x86's ordered stores)
     }
@@ -219,18 +225,8 @@ fn a_busy_bench_leaves_the_child_asleep_and_it_still_answers() {
     };
     let s = room("", "");
     let fly = |hint: bool| {
-        let opts = PhysicsOptions {
-            start: Some(Pose::level(nalgebra::Vector3::new(0.0, 0.0, 1.5), 0.0)),
-            child: ChildOptions {
-                // Long enough that a spinning child is still spinning when we look.
-                spin: Duration::from_secs(5),
-                ..ChildOptions::default()
-            },
-            ..PhysicsOptions::default()
-        };
-        let mut q = Quad::for_scenario(&s, &opts).unwrap();
-        let h = q.hover_pwm();
-        q.motors_mut().settle([h; 4]);
+        // A spin budget long enough that a spinning child is still spinning when we look.
+        let (mut q, h) = settled_quad(&s, Duration::from_secs(5));
         let mut path = Vec::new();
         let mut idle_cpu = Vec::new();
         for i in 0..40 {

@@ -440,14 +440,17 @@ mod tests {
         img
     }
 
+    /// Four-level pyramids of the 320×240 pattern and of the pattern shifted by (dx, dy).
+    fn shifted_pyramids(dx: f32, dy: f32) -> (Pyramid, Pyramid) {
+        let (mut pa, mut pb) = (Pyramid::new(4), Pyramid::new(4));
+        pa.build(&pattern(320, 240, 0.0, 0.0).view());
+        pb.build(&pattern(320, 240, dx, dy).view());
+        (pa, pb)
+    }
+
     #[test]
     fn recovers_a_large_subpixel_shift() {
-        let (w, h) = (320, 240);
-        let a = pattern(w, h, 0.0, 0.0);
-        let b = pattern(w, h, 13.4, -7.7);
-        let (mut pa, mut pb) = (Pyramid::new(4), Pyramid::new(4));
-        pa.build(&a.view());
-        pb.build(&b.view());
+        let (pa, pb) = shifted_pyramids(13.4, -7.7);
         let pts: Vec<[f32; 2]> = (0..5)
             .flat_map(|i| (0..4).map(move |j| [60.0 + 45.0 * i as f32, 50.0 + 45.0 * j as f32]))
             .collect();
@@ -468,12 +471,7 @@ mod tests {
 
     #[test]
     fn any_thread_count_tracks_the_same_to_the_bit() {
-        let (w, h) = (320, 240);
-        let a = pattern(w, h, 0.0, 0.0);
-        let b = pattern(w, h, 3.3, -1.9);
-        let (mut pa, mut pb) = (Pyramid::new(4), Pyramid::new(4));
-        pa.build(&a.view());
-        pb.build(&b.view());
+        let (pa, pb) = shifted_pyramids(3.3, -1.9);
         // Some near the border, which fail: the chunks must keep each result in its place.
         let pts: Vec<[f32; 2]> = (0..157)
             .map(|i| [2.0 + (i * 37 % 316) as f32, 2.0 + (i * 53 % 236) as f32])
