@@ -472,7 +472,7 @@ mod tests {
     #[test]
     fn any_thread_count_tracks_the_same_to_the_bit() {
         let (pa, pb) = shifted_pyramids(3.3, -1.9);
-        // Some near the border, which fail: the chunks must keep each result in its place.
+        // Some near the border, which fail: every thread's results must land in their places.
         let pts: Vec<[f32; 2]> = (0..157)
             .map(|i| [2.0 + (i * 37 % 316) as f32, 2.0 + (i * 53 % 236) as f32])
             .collect();
