@@ -451,7 +451,7 @@ fn fly_inner(
                 NavSource::Vo => {
                     let cam = camera.as_mut().expect("camera in the loop with --nav vo");
                     // A frame still in the renderer is finished first (never later than due).
-                    if let Some(done) = finish_frame(cam, &mut backend, rec)? {
+                    if let Some(done) = finish_frame(cam, &backend, rec)? {
                         offer.take(done, rec, &mut pending);
                     }
                     let world_from_body =
@@ -472,7 +472,7 @@ fn fly_inner(
         // works on it meanwhile, beside the physics; delivery times are the same either way.
         if let Some(cam) = camera.as_mut()
             && cam.due(t_us, latency_us)
-            && let Some(done) = finish_frame(cam, &mut backend, rec)?
+            && let Some(done) = finish_frame(cam, &backend, rec)?
         {
             offer.take(done, rec, &mut pending);
         }
@@ -681,12 +681,12 @@ fn record_telemetry(rec: &mut Recording, ev: Telemetry, t: f64) {
 /// leaving both cores to the VO's threads.
 fn finish_frame(
     cam: &mut CameraInLoop,
-    backend: &mut SitlJsonBackend,
+    backend: &SitlJsonBackend,
     rec: &mut Recording,
 ) -> Result<Option<Estimated>> {
-    backend.quad_mut().set_busy(true);
+    backend.quad().set_busy(true);
     let done = cam.finish(rec);
-    backend.quad_mut().set_busy(false);
+    backend.quad().set_busy(false);
     done
 }
 

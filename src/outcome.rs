@@ -156,7 +156,6 @@ fn write_outputs(
     let (vo_mean, vo_p99) = mean_p99(&rec.vo_ms);
     let (render_mean, _) = mean_p99(&rec.render_ms);
     let (to_vo_mean, _) = mean_p99(&rec.capture_to_vo_ms);
-    let loop_wall_s = rec.wall_s - rec.setup_s;
 
     // The verdict.
     let p = &scene.pass;
@@ -340,8 +339,8 @@ fn write_outputs(
             "render_ms_per_frame_mean": render_mean,
             "capture_to_vo_ms_mean": (!rec.capture_to_vo_ms.is_empty()).then_some(to_vo_mean),
             // The loop's wall time per camera frame (set-up left out).
-            "frame_period_wall_ms": (!rec.vo_ms.is_empty() && loop_wall_s > 0.0)
-                .then(|| loop_wall_s * 1e3 / rec.vo_ms.len() as f64),
+            "frame_period_wall_ms": (!rec.vo_ms.is_empty() && loop_wall_s(rec) > 0.0)
+                .then(|| loop_wall_s(rec) * 1e3 / rec.vo_ms.len() as f64),
             "setup_s": rec.setup_s,
             "loop_realtime_factor": loop_realtime_factor(rec),
             "cpu_ms_per_sim_s": rec.cpu.as_ref().filter(|_| rec.sim_time > 0.0).map(|c| {
@@ -485,10 +484,15 @@ fn write_outputs(
     })
 }
 
+/// Wall seconds of the loop itself, set-up left out.
+fn loop_wall_s(rec: &Recording) -> f64 {
+    rec.wall_s - rec.setup_s
+}
+
 /// Sim seconds per wall second of the loop itself, set-up (renderer, materials, child
 /// processes) left out: what a longer flight of the same scene runs at.
 pub fn loop_realtime_factor(rec: &Recording) -> f64 {
-    let loop_s = rec.wall_s - rec.setup_s;
+    let loop_s = loop_wall_s(rec);
     if loop_s > 0.0 {
         rec.sim_time / loop_s
     } else {

@@ -489,10 +489,10 @@ mod tests {
         assert_eq!(one.len(), pts.len());
         assert!(one.iter().filter(|q| q.is_some()).count() > 100);
         assert!(one.iter().any(|q| q.is_none()));
+        let bits = |v: &[Option<[f32; 2]>]| -> Vec<Option<[u32; 2]>> {
+            v.iter().map(|q| q.map(|q| q.map(f32::to_bits))).collect()
+        };
         for threads in [2, 3, 8] {
-            let bits = |v: &[Option<[f32; 2]>]| -> Vec<Option<[u32; 2]>> {
-                v.iter().map(|q| q.map(|q| q.map(f32::to_bits))).collect()
-            };
             assert_eq!(bits(&track_with(threads)), bits(&one), "{threads} threads");
         }
     }

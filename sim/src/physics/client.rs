@@ -103,8 +103,6 @@ pub struct PhysicsClient {
     seq: u32,
     /// How long to spin for a reply before sleeping on the pipe.
     spin: Duration,
-    /// The bench said it is busy (see [`PhysicsClient::set_busy`]): no spinning either side.
-    busy: bool,
     handovers: Handovers,
     /// Set once the child failed: every later call repeats the error instead of waiting.
     dead: Option<String>,
@@ -215,7 +213,6 @@ impl PhysicsClient {
             mailbox,
             seq: 0,
             spin,
-            busy: false,
             handovers: Handovers::default(),
             dead: None,
         };
@@ -254,15 +251,12 @@ impl PhysicsClient {
     }
 
     /// Whether the bench is busy with other work that needs the cores until further notice
-    /// (the loop says so while the VO runs on a frame): meanwhile neither side spins on the
-    /// mailbox (the child, spinning since its last reply, goes to sleep and is woken by the
-    /// next request), so the core goes to the VO's threads instead of a `sched_yield` loop.
-    /// Only wall time changes, never what a step computes.
-    pub fn set_busy(&mut self, busy: bool) {
-        if self.spin > Duration::ZERO {
-            self.busy = busy;
-            self.mailbox.set_bench_busy(busy);
-        }
+    /// (the loop says so while the VO runs on a frame, between two requests): meanwhile the
+    /// child, spinning since its last reply, goes to sleep and is woken by the next request,
+    /// so the core goes to the VO's threads instead of a `sched_yield` loop. Only wall time
+    /// changes, never what a step computes.
+    pub fn set_busy(&self, busy: bool) {
+        self.mailbox.set_bench_busy(busy);
     }
 
     /// One lockstep round trip.
@@ -303,8 +297,7 @@ impl PhysicsClient {
     fn await_reply(&mut self) -> Result<(), PhysicsError> {
         let start = Instant::now();
         let mut spins = 0u32;
-        let spin = if self.busy { Duration::ZERO } else { self.spin };
-        while start.elapsed() < spin {
+        while start.elapsed() < self.spin {
             if self.mailbox.reply(self.seq, &mut self.rep) {
                 self.handovers.spun += 1;
                 return Ok(());

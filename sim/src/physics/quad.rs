@@ -319,7 +319,7 @@ impl Quad {
 
     /// See [`PhysicsClient::set_busy`]: the bench needs the cores for a while (the VO), so
     /// the lockstep stops spinning.
-    pub fn set_busy(&mut self, busy: bool) {
+    pub fn set_busy(&self, busy: bool) {
         self.client.set_busy(busy);
     }
 }
