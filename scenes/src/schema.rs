@@ -82,9 +82,29 @@ pub enum Material {
     },
     /// Wood grain around `color`, rings about `grain` metres apart.
     Wood { color: Rgb, grain: f32 },
-    /// An image file (PNG/JPEG), relative to the scene file or `scenes/assets/`, tiled every
-    /// `size` [width, height] metres.
-    Image { path: String, size: [f32; 2] },
+    /// An image file (PNG/JPEG, sRGB), relative to the scene file or `scenes/assets/`: tiled
+    /// every `size` [width, height] metres (a photographed surface), or with `fit = "face"`
+    /// stretched once over each face of the solid (a poster, a sign; `size` is then the
+    /// solid's).
+    Image {
+        path: String,
+        #[serde(default)]
+        size: Option<[f32; 2]>,
+        #[serde(default)]
+        fit: ImageFit,
+    },
+}
+
+/// How an image material covers a surface.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ImageFit {
+    /// Repeated every `size` metres, aligned to the world axes, as the procedural kinds are.
+    #[default]
+    Tile,
+    /// Once over each face, edge to edge, upright on walls (the image's top up), seen from
+    /// outside as printed: a poster is a thin box with this material.
+    Face,
 }
 
 /// The indoor world: rooms and corridors (boxes of walls), obstacles and lights.

@@ -154,8 +154,23 @@ fn materials(c: &mut Checker, base: &Path) {
                 c.color(p().key("color"), color);
                 c.positive(p().key("grain"), *grain as f64);
             }
-            Material::Image { path, size } => {
-                c.sizes(p().key("size"), size);
+            Material::Image { path, size, fit } => {
+                match (fit, size) {
+                    (ImageFit::Tile, Some(size)) => c.sizes(p().key("size"), size),
+                    (ImageFit::Tile, None) => c.fail(
+                        p().key("size"),
+                        "a tiled image needs `size = [width, height]` in metres (or \
+                         `fit = \"face\"` to stretch it over each face)"
+                            .to_string(),
+                    ),
+                    (ImageFit::Face, Some(_)) => c.fail(
+                        p().key("size"),
+                        "`size` has no meaning with `fit = \"face\"`: the image covers each \
+                         face of the solid it is on; remove it, or tile with `fit = \"tile\"`"
+                            .to_string(),
+                    ),
+                    (ImageFit::Face, None) => {}
+                }
                 if crate::resolve_asset(base, path).is_none() {
                     c.fail(
                         p().key("path"),

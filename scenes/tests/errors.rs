@@ -395,3 +395,50 @@ fn a_missing_file_is_a_clear_error() {
     let e = scenes::load_file(Path::new("/nonexistent/scene.toml")).unwrap_err();
     assert!(e.to_string().contains("cannot read scene file"), "{e}");
 }
+
+#[test]
+fn a_tiled_image_without_a_size_says_how_to_give_one() {
+    let text = BASE.replacen(
+        "kind = \"plain\"\ncolor = [0.9, 0.9, 0.9]",
+        "kind = \"image\"\npath = \"poster_bar_chart.png\"",
+        1,
+    );
+    let errs = errors(&text);
+    let e = errs
+        .iter()
+        .find(|e| e.key == "materials.plain.size")
+        .unwrap_or_else(|| panic!("no error at the size; got:\n{errs:#?}"));
+    assert!(e.message.contains("size = [width, height]"), "{e}");
+    assert!(e.message.contains("fit = \"face\""), "{e}");
+    assert_eq!(e.line, line_of(&text, "[materials.plain]"), "{e}");
+}
+
+#[test]
+fn a_face_fitted_image_with_a_size_is_told_it_has_none() {
+    expect(
+        "kind = \"plain\"\ncolor = [0.9, 0.9, 0.9]",
+        "kind = \"image\"\npath = \"poster_bar_chart.png\"\nfit = \"face\"\nsize = [1.0, 0.5]",
+        "materials.plain.size",
+        "no meaning with `fit = \"face\"`",
+    );
+}
+
+#[test]
+fn an_unknown_image_fit_lists_the_fits() {
+    // Inside a `kind`-tagged table serde reports at the table, not at the key.
+    let text = BASE.replacen(
+        "kind = \"plain\"\ncolor = [0.9, 0.9, 0.9]",
+        "kind = \"image\"\npath = \"poster_bar_chart.png\"\nfit = \"stretch\"",
+        1,
+    );
+    let errs = errors(&text);
+    let e = errs
+        .iter()
+        .find(|e| e.key.starts_with("materials.plain"))
+        .unwrap_or_else(|| panic!("no error at the material; got:\n{errs:#?}"));
+    assert!(
+        e.message.contains("`stretch`, expected `tile` or `face`"),
+        "{e}"
+    );
+    assert_eq!(e.line, line_of(&text, "[materials.plain]"), "{e}");
+}

@@ -495,3 +495,69 @@ fn bad_requests_are_errors_not_panics() {
     assert!(r.render(&FrameRequest::still(&id, &wrong, 0)).is_err());
     assert!(r.collect().is_err());
 }
+
+#[test]
+fn a_face_fitted_image_covers_its_poster_once_upright_and_as_printed() {
+    // Quadrants told apart: top left white, top right and bottom left black, bottom right grey.
+    let dir = std::env::temp_dir().join(format!("vobench_poster_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("quadrants.png");
+    image::RgbImage::from_fn(64, 64, |x, y| {
+        let v = match (x < 32, y < 32) {
+            (true, true) => 255,
+            (false, false) => 128,
+            _ => 0,
+        };
+        image::Rgb([v; 3])
+    })
+    .save(&png)
+    .unwrap();
+    let s = scene(
+        &format!(
+            "[materials.walls]\nkind = \"plain\"\ncolor = [0.3, 0.3, 0.3]\n\
+             [materials.poster]\nkind = \"image\"\npath = {:?}\nfit = \"face\"\n",
+            png.to_str().unwrap()
+        ),
+        &format!(
+            "{ROOM}\n[[world.boxes]]\nname = \"poster\"\nposition = [4.98, 0.3, 1.1]\n\
+             size = [0.02, 1.0, 0.8]\nmaterial = \"poster\"\n\
+             [world.ambient]\nintensity = 1.0\n"
+        ),
+        NO_NOISE,
+    );
+    let (mut r, w) = renderer(&s, RenderOptions::default());
+    let lights = LightState::new(&w);
+    // Square on to the poster's face (x = 4.97) from 3.97 m: 1.0 × 0.8 m is 80.6 × 64.5 px,
+    // centred on the principal point (the poster's centre is at the camera's height).
+    let pose = looking_east(&r, [1.0, 0.3, 1.5], 0.0, 0.0);
+    let (cx, cy) = (r.camera().cx, r.camera().cy);
+    let f = r.render(&FrameRequest::still(&pose, &lights, 0)).unwrap();
+    let px = |dx: f64, dy: f64| f.gray[(cy + dy) as usize * 640 + (cx + dx) as usize];
+    let (white, black, grey, wall) = (
+        px(-20.0, -16.0),
+        px(20.0, -16.0),
+        px(20.0, 16.0),
+        px(-60.0, 0.0),
+    );
+    assert!(white > 200, "top left {white}");
+    assert!(black < 15, "top right {black}");
+    assert!(px(-20.0, 16.0) < 15, "bottom left {}", px(-20.0, 16.0));
+    assert!((35..80).contains(&grey), "bottom right {grey}");
+    assert!((50..110).contains(&wall), "wall {wall}");
+    // Once edge to edge: the white quadrant reaches the poster's left edge (40.3 px left of
+    // centre) and no further; tiled, a second copy would start there.
+    let row = |dx: f64| px(dx, -16.0);
+    assert!(
+        row(-38.0) > 200 && row(-42.5) < 110,
+        "left edge {} {}",
+        row(-38.0),
+        row(-42.5)
+    );
+    assert!(
+        row(38.0) < 15 && row(42.5) > 50,
+        "right edge {} {}",
+        row(38.0),
+        row(42.5)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -9,7 +9,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use scenes::Material;
+use scenes::{ImageFit, Material};
 
 use super::RenderError;
 
@@ -23,8 +23,12 @@ const MAX_SIDE: u32 = 1024;
 pub struct MaterialTexture {
     pub width: u32,
     pub height: u32,
-    /// Size in metres of one repeat of the texture, [u, v].
+    /// Size in metres of one repeat of the texture, [u, v] ([1, 1] for a face-fitted image,
+    /// whose mesh coordinates run 0..1 over each face).
     pub tile: [f32; 2],
+    /// Sampled clamped to its edges, not repeated: an image fitted to faces, whose opposite
+    /// edges would otherwise bleed into each other where filtering reaches across.
+    pub clamp: bool,
     pub mips: Vec<Vec<u8>>,
 }
 
@@ -189,7 +193,7 @@ pub fn build(
             });
             (t, w, h, img)
         }
-        Material::Image { path, size } => {
+        Material::Image { path, size, fit } => {
             let file = scenes::resolve_asset(scene_dir, path).ok_or_else(|| {
                 RenderError::Material(format!(
                     "image material `{path}`: no such file next to the scene ({}) or in {}",
@@ -201,8 +205,8 @@ pub fn build(
                 .map_err(|e| RenderError::Material(format!("{}: {e}", file.display())))?
                 .to_rgba8();
             // Power-of-two sides for a clean mip chain.
-            let fit = |v: u32| v.next_power_of_two().clamp(1, 2048);
-            let (w, h) = (fit(img.width()), fit(img.height()));
+            let pow2 = |v: u32| v.next_power_of_two().clamp(1, 2048);
+            let (w, h) = (pow2(img.width()), pow2(img.height()));
             let img = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
             let mut px = img.into_raw();
             for c in px.chunks_exact_mut(4) {
@@ -210,13 +214,24 @@ pub fn build(
                     *ch = SRGB_TO_LINEAR[*ch as usize];
                 }
             }
-            (*size, w, h, px)
+            let tile = match fit {
+                ImageFit::Tile => size.unwrap_or([1.0, 1.0]),
+                ImageFit::Face => [1.0, 1.0],
+            };
+            (tile, w, h, px)
         }
     };
     Ok(MaterialTexture {
         width: w,
         height: h,
         tile,
+        clamp: matches!(
+            material,
+            Material::Image {
+                fit: ImageFit::Face,
+                ..
+            }
+        ),
         mips: mip_chain(w, h, level0),
     })
 }
@@ -317,7 +332,8 @@ mod tests {
         let e = build(
             &Material::Image {
                 path: "no_such.png".into(),
-                size: [1.0, 1.0],
+                size: Some([1.0, 1.0]),
+                fit: ImageFit::Tile,
             },
             0,
             0,

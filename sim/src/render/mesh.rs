@@ -191,16 +191,26 @@ impl Mesh {
         let mut pending: [Vec<u32>; 2] = Default::default();
         for i in order {
             let s = &world.solids[i];
+            let fit = matches!(
+                world.materials.get(s.material),
+                Some((
+                    _,
+                    scenes::Material::Image {
+                        fit: scenes::ImageFit::Face,
+                        ..
+                    }
+                ))
+            );
             match s.shape {
                 Shape::Box { center, half, yaw } => {
-                    m.push_box(center, half, yaw, lights, &mut pending)
+                    m.push_box(center, half, yaw, fit, lights, &mut pending)
                 }
                 Shape::Cylinder {
                     center,
                     radius,
                     z0,
                     z1,
-                } => m.push_cylinder(center, radius, z0, z1, lights, &mut pending),
+                } => m.push_cylinder(center, radius, z0, z1, fit, lights, &mut pending),
             }
             for (vertex_lit, idx) in [false, true].into_iter().zip(&mut pending) {
                 if idx.is_empty() {
@@ -231,7 +241,9 @@ impl Mesh {
     }
 
     /// A quad centred at `c` with outward normal `n = t × b`, half sizes `a` along t and
-    /// `h` along b, cut into a grid where it is lit per vertex.
+    /// `h` along b, cut into a grid where it is lit per vertex. Its texture coordinates are
+    /// metres along the world axes ([`face_uv`]), or with `fit` 0..1 across the face: u along
+    /// t, v from the top (+b) down, as an image's rows run.
     #[allow(clippy::too_many_arguments)]
     fn push_quad(
         &mut self,
@@ -240,6 +252,7 @@ impl Mesh {
         b: V3,
         a: f32,
         h: f32,
+        fit: bool,
         lights: &[PointLight],
         out: &mut [Vec<u32>; 2],
     ) {
@@ -252,10 +265,15 @@ impl Mesh {
         for &sv in &bs {
             for &su in &ts {
                 let p = add(c, add(mul(t, su), mul(b, sv)));
+                let uv = if fit {
+                    [(su + a) / (2.0 * a), (h - sv) / (2.0 * h)]
+                } else {
+                    face_uv(p, n)
+                };
                 self.vertices.push(Vertex {
                     pos: p,
                     normal: n,
-                    uv: face_uv(p, n),
+                    uv,
                 });
             }
         }
@@ -270,11 +288,13 @@ impl Mesh {
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn push_box(
         &mut self,
         c: V3,
         half: V3,
         yaw: f32,
+        fit: bool,
         lights: &[PointLight],
         out: &mut [Vec<u32>; 2],
     ) {
@@ -299,17 +319,22 @@ impl Mesh {
                     .iter()
                     .find(|(a, _)| dot(*a, b).abs() > 0.5)
                     .map(|x| x.1);
-                self.push_quad(fc, t, b, ht.unwrap_or(0.0), hb.unwrap_or(0.0), lights, out);
+                let (ht, hb) = (ht.unwrap_or(0.0), hb.unwrap_or(0.0));
+                self.push_quad(fc, t, b, ht, hb, fit, lights, out);
             }
         }
     }
 
+    /// With `fit` an image wraps once around the side (top at the top) and fills each cap's
+    /// bounding square.
+    #[allow(clippy::too_many_arguments)]
     fn push_cylinder(
         &mut self,
         c: [f32; 2],
         r: f32,
         z0: f32,
         z1: f32,
+        fit: bool,
         lights: &[PointLight],
         out: &mut [Vec<u32>; 2],
     ) {
@@ -340,10 +365,15 @@ impl Mesh {
             let normal = [co, s, 0.0];
             for &dz in &zs {
                 let z = zc + dz;
+                let uv = if fit {
+                    [k as f32 / n as f32, (zh - dz) / (2.0 * zh)]
+                } else {
+                    [th * r, -z]
+                };
                 self.vertices.push(Vertex {
                     pos: [c[0] + rv * co, c[1] + rv * s, z],
                     normal,
-                    uv: [th * r, -z],
+                    uv,
                 });
             }
         }
@@ -369,11 +399,19 @@ impl Mesh {
                 ),
                 Lighting::Vertex(..)
             );
+            let cap_uv = |p: V3| {
+                if fit {
+                    let y = if up { p[1] - c[1] } else { c[1] - p[1] };
+                    [0.5 + (p[0] - c[0]) / (2.0 * rv), 0.5 - y / (2.0 * rv)]
+                } else {
+                    face_uv(p, normal)
+                }
+            };
             let centre = self.vertices.len() as u32;
             self.vertices.push(Vertex {
                 pos: p,
                 normal,
-                uv: face_uv(p, normal),
+                uv: cap_uv(p),
             });
             for k in 0..n {
                 let th = k as f32 / n as f32 * std::f32::consts::TAU;
@@ -381,7 +419,7 @@ impl Mesh {
                 self.vertices.push(Vertex {
                     pos: p,
                     normal,
-                    uv: face_uv(p, normal),
+                    uv: cap_uv(p),
                 });
             }
             let idx = &mut out[usize::from(vertex_lit)];
@@ -572,7 +610,7 @@ mod tests {
     fn box_faces_wind_outward_and_uvs_are_metres() {
         let mut m = Mesh::default();
         let mut out: [Vec<u32>; 2] = Default::default();
-        m.push_box([1.0, 2.0, 0.5], [0.5, 0.25, 0.5], 0.3, &[], &mut out);
+        m.push_box([1.0, 2.0, 0.5], [0.5, 0.25, 0.5], 0.3, false, &[], &mut out);
         m.indices = out.concat();
         assert_eq!(m.indices.len(), 36);
         for tri in m.indices.chunks(3) {
@@ -622,7 +660,7 @@ mod tests {
     fn cylinder_winds_outward() {
         let mut m = Mesh::default();
         let mut out: [Vec<u32>; 2] = Default::default();
-        m.push_cylinder([0.0, 0.0], 0.2, 0.0, 3.0, &[], &mut out);
+        m.push_cylinder([0.0, 0.0], 0.2, 0.0, 3.0, false, &[], &mut out);
         m.indices = out.concat();
         for tri in m.indices.chunks(3) {
             let [a, b, c] = [0, 1, 2].map(|k| m.vertices[tri[k] as usize]);

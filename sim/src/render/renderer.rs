@@ -513,8 +513,9 @@ impl Renderer {
                 entries,
             })
         };
-        let frame_bgl = bgl("frame", &[uniform(0, false, frame_size), sampler(1)]);
-        let material_bgl = bgl("material", &[texture(0)]);
+        let frame_bgl = bgl("frame", &[uniform(0, false, frame_size)]);
+        // Each material brings its sampler: tiled ones repeat, face-fitted images clamp.
+        let material_bgl = bgl("material", &[texture(0), sampler(4)]);
         let draw_bgl = bgl("draw", &[uniform(0, true, draw_size)]);
         let view_bgl = bgl("view", &[uniform(0, true, view_size)]);
         let post_bgl = bgl(
@@ -538,19 +539,23 @@ impl Renderer {
         let post_buf = buffer("post", post_size, uni);
 
         // ---- materials ----
-        let tex_sampler = dev.create_sampler(&wgpu::SamplerDescriptor {
-            label: Some("albedo"),
-            address_mode_u: wgpu::AddressMode::Repeat,
-            address_mode_v: wgpu::AddressMode::Repeat,
-            address_mode_w: wgpu::AddressMode::Repeat,
-            mag_filter: wgpu::FilterMode::Linear,
-            min_filter: wgpu::FilterMode::Linear,
-            mipmap_filter: wgpu::MipmapFilterMode::Linear,
-            // Anisotropic filtering is nearly free on a GPU and costs a third of the frame
-            // on lavapipe; software rasterisers get plain trilinear.
-            anisotropy_clamp: if gpu.is_software() { 1 } else { 16 },
-            ..Default::default()
-        });
+        let albedo_sampler = |address_mode| {
+            dev.create_sampler(&wgpu::SamplerDescriptor {
+                label: Some("albedo"),
+                address_mode_u: address_mode,
+                address_mode_v: address_mode,
+                address_mode_w: address_mode,
+                mag_filter: wgpu::FilterMode::Linear,
+                min_filter: wgpu::FilterMode::Linear,
+                mipmap_filter: wgpu::MipmapFilterMode::Linear,
+                // Anisotropic filtering is nearly free on a GPU and costs a third of the
+                // frame on lavapipe; software rasterisers get plain trilinear.
+                anisotropy_clamp: if gpu.is_software() { 1 } else { 16 },
+                ..Default::default()
+            })
+        };
+        let repeat_sampler = albedo_sampler(wgpu::AddressMode::Repeat);
+        let clamp_sampler = albedo_sampler(wgpu::AddressMode::ClampToEdge);
         let upload = |t: &materials::MaterialTexture, label: &str| {
             let tex = dev.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
@@ -592,10 +597,20 @@ impl Renderer {
             dev.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some(label),
                 layout: &material_bgl,
-                entries: &[wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::TextureView(&view),
-                }],
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: wgpu::BindingResource::TextureView(&view),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: wgpu::BindingResource::Sampler(if t.clamp {
+                            &clamp_sampler
+                        } else {
+                            &repeat_sampler
+                        }),
+                    },
+                ],
             })
         };
         let mut material_bgs = Vec::new();
@@ -610,6 +625,7 @@ impl Renderer {
             width: 1,
             height: 1,
             tile: [1.0, 1.0],
+            clamp: false,
             mips: vec![vec![255; 4]],
         };
         let white_bg = upload(&white, "white");
@@ -660,16 +676,10 @@ impl Renderer {
         let frame_bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("frame"),
             layout: &frame_bgl,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: whole(&frame_buf, frame_size),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::Sampler(&tex_sampler),
-                },
-            ],
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: whole(&frame_buf, frame_size),
+            }],
         });
         let view_bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("view"),

@@ -75,8 +75,8 @@ struct Draw {
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
-@group(0) @binding(1) var tex_sampler: sampler;
 @group(1) @binding(0) var albedo_tex: texture_2d<f32>;
+@group(1) @binding(4) var tex_sampler: sampler;   // the material's: repeating or clamped
 @group(2) @binding(0) var<uniform> draw: Draw;
 @group(3) @binding(0) var<uniform> view: View;
 
@@ -305,7 +305,8 @@ struct Post {
     size: vec4f,     // accumulated image width, height
 };
 
-// Bindings 1..3 of group 1, so they never collide with the scene pass's albedo texture.
+// Bindings 1..3 of group 1, so they never collide with the scene pass's albedo texture and
+// sampler (0 and 4).
 @group(1) @binding(1) var accum_tex: texture_2d<f32>;
 @group(1) @binding(2) var accum_sampler: sampler;
 @group(1) @binding(3) var<uniform> post: Post;
