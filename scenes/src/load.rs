@@ -137,11 +137,20 @@ pub fn load_str(text: &str, path: &Path) -> Result<Scenario, SceneErrors> {
                 .as_ref()
                 .map(|s| key_at(doc.get_ref(), s.clone()))
                 .unwrap_or_default();
-            // Inside a tagged table serde sees the table, not the key: name the key itself.
-            if let Some(field) = unknown_field(e.message())
-                && key.0.last() != Some(&Seg::Key(field.to_owned()))
-            {
-                let deeper = key.clone().key(field);
+            // Inside a tagged table serde sees the table, not the key: name the key itself
+            // (a misspelt key, or the key whose value is not one of its choices).
+            let inner = unknown_field(e.message())
+                .filter(|field| key.0.last() != Some(&Seg::Key((*field).to_owned())))
+                .map(str::to_owned)
+                .or_else(|| {
+                    let variant = unknown_variant(e.message())?;
+                    table_at(doc.get_ref(), &key.0)?
+                        .iter()
+                        .find(|(_, v)| v.get_ref().as_str() == Some(variant))
+                        .map(|(k, _)| k.get_ref().to_string())
+                });
+            if let Some(field) = inner {
+                let deeper = key.clone().key(&field);
                 let s = span_of(doc.get_ref(), &deeper.0);
                 if s != (0..0) {
                     span = Some(s);
@@ -174,6 +183,30 @@ pub fn load_str(text: &str, path: &Path) -> Result<Scenario, SceneErrors> {
 /// `X` of serde's "unknown field `X`, expected ...".
 fn unknown_field(message: &str) -> Option<&str> {
     message.strip_prefix("unknown field `")?.split('`').next()
+}
+
+/// `X` of serde's "unknown variant `X`, expected ...".
+fn unknown_variant(message: &str) -> Option<&str> {
+    message.strip_prefix("unknown variant `")?.split('`').next()
+}
+
+/// The table at `path` (through arrays of tables), if that is a table.
+fn table_at<'t, 'a>(table: &'t DeTable<'a>, path: &[Seg]) -> Option<&'t DeTable<'a>> {
+    let mut cur: Option<&DeValue> = None;
+    let mut tab = Some(table);
+    for seg in path {
+        let v = match (seg, tab, cur) {
+            (Seg::Key(k), Some(t), _) => t
+                .iter()
+                .find(|(key, _)| key.get_ref().as_ref() == k.as_str())
+                .map(|(_, v)| v)?,
+            (Seg::Index(i), _, Some(DeValue::Array(a))) => a.get(*i)?,
+            _ => return None,
+        };
+        cur = Some(v.get_ref());
+        tab = v.get_ref().as_table();
+    }
+    tab
 }
 
 fn tidy(m: &str) -> String {

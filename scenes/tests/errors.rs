@@ -425,20 +425,10 @@ fn a_face_fitted_image_with_a_size_is_told_it_has_none() {
 
 #[test]
 fn an_unknown_image_fit_lists_the_fits() {
-    // Inside a `kind`-tagged table serde reports at the table, not at the key.
-    let text = BASE.replacen(
+    expect(
         "kind = \"plain\"\ncolor = [0.9, 0.9, 0.9]",
         "kind = \"image\"\npath = \"poster_bar_chart.png\"\nfit = \"stretch\"",
-        1,
+        "materials.plain.fit",
+        "`stretch`, expected `tile` or `face`",
     );
-    let errs = errors(&text);
-    let e = errs
-        .iter()
-        .find(|e| e.key.starts_with("materials.plain"))
-        .unwrap_or_else(|| panic!("no error at the material; got:\n{errs:#?}"));
-    assert!(
-        e.message.contains("`stretch`, expected `tile` or `face`"),
-        "{e}"
-    );
-    assert_eq!(e.line, line_of(&text, "[materials.plain]"), "{e}");
 }
