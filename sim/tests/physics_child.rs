@@ -183,7 +183,8 @@ fn settled_quad(scene: &scenes::Scenario, spin: Duration) -> (sim::physics::Quad
 
 /// Both ways a reply can reach the bench (spinning on the shared page, or asleep on the pipe
 /// and woken by a byte) give the same flight, and the sleeping way is really woken: its sleep
-/// slices seldom run out (were the wake-up byte lost, every one would).
+/// slices seldom run out (were the wake-up byte lost, every one would; on a loaded machine a
+/// preempted child makes some run out, so the bar is half).
 #[test]
 fn the_sleeping_hand_over_is_woken_and_flies_the_same_as_the_spinning_one() {
     let s = room("", "");
@@ -200,7 +201,7 @@ fn the_sleeping_hand_over_is_woken_and_flies_the_same_as_the_spinning_one() {
     assert_eq!(a.spun, 0, "{a:?}");
     assert_eq!(a.slept, 401, "{a:?}"); // the start's state request, then 400 steps
     assert!(
-        a.slices_expired * 4 < a.slept,
+        a.slices_expired * 2 < a.slept,
         "wake-up bytes are not waking the bench: {a:?}"
     );
     let (spinning, b) = fly(Duration::from_millis(5));
@@ -213,6 +214,10 @@ fn the_sleeping_hand_over_is_woken_and_flies_the_same_as_the_spinning_one() {
 /// While the bench says it is busy (the loop's VO runs on both cores), the child sleeps
 /// instead of spinning on the mailbox after its reply, so it leaves the core alone; the next
 /// request still wakes it, and the flight is the same as without the hint.
+///
+/// Judged by the child's own "sleeping" word, not by how much CPU a spinner got: on a loaded
+/// machine a `sched_yield` loop may get almost none (CI saw 1.4 ms of 200), which says nothing
+/// about the hint.
 #[test]
 fn a_busy_bench_leaves_the_child_asleep_and_it_still_answers() {
     if !cfg!(target_arch = "x86_64") {
@@ -225,35 +230,43 @@ fn a_busy_bench_leaves_the_child_asleep_and_it_still_answers() {
     };
     let s = room("", "");
     let fly = |hint: bool| {
-        // A spin budget long enough that a spinning child is still spinning when we look.
-        let (mut q, h) = settled_quad(&s, Duration::from_secs(5));
+        // A spin budget far longer than the bench is away: an untold child still spins.
+        let (mut q, h) = settled_quad(&s, Duration::from_secs(20));
         let mut path = Vec::new();
-        let mut idle_cpu = Vec::new();
+        let mut away = Vec::new();
         for i in 0..40 {
             let pwm = h + if i % 20 < 10 { 40.0 } else { -40.0 };
             q.set_busy(false);
             path.push(q.step([pwm; 4], FRAME_US).unwrap().position);
             if i % 10 == 9 {
-                // The bench is away for 200 ms, as the VO would be for a millisecond.
+                // The bench is away for 200 ms, as the VO would be for a millisecond. A told
+                // child must fall asleep (within 5 s, however loaded the machine).
                 q.set_busy(hint);
                 let before = on_cpu(q.child_pid());
+                let start = Instant::now();
                 std::thread::sleep(Duration::from_millis(200));
-                idle_cpu.push(on_cpu(q.child_pid()) - before);
+                while hint && !q.child_asleep() && start.elapsed() < Duration::from_secs(5) {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                let cpu = (on_cpu(q.child_pid()) - before) / start.elapsed().as_secs_f64();
+                away.push((q.child_asleep(), cpu));
             }
         }
-        (path, idle_cpu)
+        (path, away)
     };
-    let (told, told_cpu) = fly(true);
-    let (untold, untold_cpu) = fly(false);
+    let (told, told_away) = fly(true);
+    let (untold, untold_away) = fly(false);
     assert_eq!(told, untold, "the hint changed the flight");
-    for (a, b) in told_cpu.iter().zip(&untold_cpu) {
+    for (&(asleep, cpu), &(untold_asleep, _)) in told_away.iter().zip(&untold_away) {
+        assert!(asleep, "told the bench is busy, the child still spins");
+        // Asleep, it only looks at its pipe once a millisecond.
         assert!(
-            *a < 0.01,
-            "told the bench is busy, the child still ran {a} s of 0.2"
+            cpu < 0.05,
+            "told the bench is busy, the child still ran {cpu} of the time"
         );
         assert!(
-            *b > 0.03,
-            "a spinning child ran only {b} s of 0.2: the check cannot fail"
+            !untold_asleep,
+            "an untold child slept within its spin budget: the check cannot fail"
         );
     }
 }

@@ -259,6 +259,11 @@ impl PhysicsClient {
         self.mailbox.set_bench_busy(busy);
     }
 
+    /// Whether the child sleeps on its pipe (it has stopped spinning on the mailbox).
+    pub fn child_asleep(&self) -> bool {
+        self.mailbox.child_sleeping()
+    }
+
     /// One lockstep round trip.
     pub fn request(&mut self, req: &Request) -> Result<Reply, PhysicsError> {
         req.encode(&mut self.req);

@@ -156,6 +156,11 @@ impl Mailbox {
             .store(u32::from(busy), Ordering::Relaxed);
     }
 
+    /// Whether the child has stopped spinning and sleeps on its pipe until a byte wakes it.
+    pub fn child_sleeping(&self) -> bool {
+        self.word(CHILD_SLEEPING).load(Ordering::Relaxed) != 0
+    }
+
     /// Say whether the bench is about to sleep (the child then writes a wake-up byte).
     pub fn set_bench_sleeping(&self, sleeping: bool) {
         self.word(BENCH_SLEEPING)

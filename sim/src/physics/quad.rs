@@ -322,6 +322,11 @@ impl Quad {
     pub fn set_busy(&self, busy: bool) {
         self.client.set_busy(busy);
     }
+
+    /// See [`PhysicsClient::child_asleep`].
+    pub fn child_asleep(&self) -> bool {
+        self.client.child_asleep()
+    }
 }
 
 /// The figures of [`bench_physics`].
