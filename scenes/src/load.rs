@@ -192,21 +192,44 @@ fn unknown_variant(message: &str) -> Option<&str> {
 
 /// The table at `path` (through arrays of tables), if that is a table.
 fn table_at<'t, 'a>(table: &'t DeTable<'a>, path: &[Seg]) -> Option<&'t DeTable<'a>> {
-    let mut cur: Option<&DeValue> = None;
     let mut tab = Some(table);
-    for seg in path {
-        let v = match (seg, tab, cur) {
+    let mut found = 0;
+    for (_, v) in along(table, path) {
+        tab = v.as_table();
+        found += 1;
+    }
+    (found == path.len()).then_some(tab).flatten()
+}
+
+/// Each step of `path` that exists, in order: the span that names it (a table's header, a
+/// value's text, an array element) and the value there. Stops at the first missing step.
+fn along<'t, 'a, 'p>(
+    table: &'t DeTable<'a>,
+    path: &'p [Seg],
+) -> impl Iterator<Item = (Range<usize>, &'t DeValue<'a>)> + use<'t, 'a, 'p> {
+    let mut tab = Some(table);
+    let mut cur: Option<&DeValue> = None;
+    path.iter().map_while(move |seg| {
+        let (span, v) = match (seg, tab, cur) {
             (Seg::Key(k), Some(t), _) => t
                 .iter()
                 .find(|(key, _)| key.get_ref().as_ref() == k.as_str())
-                .map(|(_, v)| v)?,
-            (Seg::Index(i), _, Some(DeValue::Array(a))) => a.get(*i)?,
+                .map(|(key, v)| {
+                    // A table's own span is its header; a value's span is the value.
+                    let span = if v.get_ref().is_table() {
+                        key.span()
+                    } else {
+                        v.span()
+                    };
+                    (span, v)
+                })?,
+            (Seg::Index(i), _, Some(DeValue::Array(a))) => a.get(*i).map(|v| (v.span(), v))?,
             _ => return None,
         };
         cur = Some(v.get_ref());
         tab = v.get_ref().as_table();
-    }
-    tab
+        Some((span, v.get_ref()))
+    })
 }
 
 fn tidy(m: &str) -> String {
@@ -269,32 +292,5 @@ fn key_at(table: &DeTable, span: Range<usize>) -> KeyPath {
 /// The span of the value at `path`, or of the deepest part of it that exists (a missing key
 /// points at the table that lacks it).
 fn span_of(table: &DeTable, path: &[Seg]) -> Range<usize> {
-    let mut best = 0..0;
-    let mut cur: Option<&DeValue> = None;
-    let mut tab = Some(table);
-    for seg in path {
-        let next = match (seg, tab, cur) {
-            (Seg::Key(k), Some(t), _) => t
-                .iter()
-                .find(|(key, _)| key.get_ref().as_ref() == k.as_str())
-                .map(|(key, v)| {
-                    // A table's own span is its header; a value's span is the value.
-                    (
-                        if v.get_ref().is_table() {
-                            key.span()
-                        } else {
-                            v.span()
-                        },
-                        v,
-                    )
-                }),
-            (Seg::Index(i), _, Some(DeValue::Array(a))) => a.get(*i).map(|v| (v.span(), v)),
-            _ => None,
-        };
-        let Some((span, v)) = next else { break };
-        best = span;
-        cur = Some(v.get_ref());
-        tab = v.get_ref().as_table();
-    }
-    best
+    along(table, path).last().map_or(0..0, |(span, _)| span)
 }
