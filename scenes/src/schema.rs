@@ -107,6 +107,20 @@ pub enum ImageFit {
     Face,
 }
 
+impl Material {
+    /// An image stretched once over each face (`fit = "face"`): its mesh coordinates run
+    /// 0..1 per face and it is sampled clamped, not repeated.
+    pub fn fits_faces(&self) -> bool {
+        matches!(
+            self,
+            Material::Image {
+                fit: ImageFit::Face,
+                ..
+            }
+        )
+    }
+}
+
 /// The indoor world: rooms and corridors (boxes of walls), obstacles and lights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]

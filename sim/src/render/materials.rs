@@ -225,13 +225,7 @@ pub fn build(
         width: w,
         height: h,
         tile,
-        clamp: matches!(
-            material,
-            Material::Image {
-                fit: ImageFit::Face,
-                ..
-            }
-        ),
+        clamp: material.fits_faces(),
         mips: mip_chain(w, h, level0),
     })
 }

@@ -191,16 +191,10 @@ impl Mesh {
         let mut pending: [Vec<u32>; 2] = Default::default();
         for i in order {
             let s = &world.solids[i];
-            let fit = matches!(
-                world.materials.get(s.material),
-                Some((
-                    _,
-                    scenes::Material::Image {
-                        fit: scenes::ImageFit::Face,
-                        ..
-                    }
-                ))
-            );
+            let fit = world
+                .materials
+                .get(s.material)
+                .is_some_and(|(_, m)| m.fits_faces());
             match s.shape {
                 Shape::Box { center, half, yaw } => {
                     m.push_box(center, half, yaw, fit, lights, &mut pending)
